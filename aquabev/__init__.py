@@ -1,0 +1,1 @@
+"""The operator side: the `aquabev` CLI, the launcher/supervisor and profile loading."""

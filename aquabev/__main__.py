@@ -1,0 +1,5 @@
+import sys
+
+from aquabev.cli import main
+
+sys.exit(main())

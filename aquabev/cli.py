@@ -1,0 +1,45 @@
+"""`aquabev`: the operator CLI. Each command group lives in `aquabev/commands/<group>.py` and registers
+itself; heavy imports happen inside the command, so `aquabev --help` stays fast."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from aquabev.commands import COMMAND_MODULES
+from aquabev.errors import CliError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="aquabev",
+        description="AquaBEV-Nav stack: run, inspect, record and command a BlueROV2 Heavy or its simulator.",
+    )
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for mod in COMMAND_MODULES:
+        importlib.import_module(f"aquabev.commands.{mod}").register(sub)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    from aquabev.profile import ProfileError
+    from bus.session import BusError
+
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        rc = args.func(args)
+    except ProfileError as e:
+        print(f"aquabev: profile error: {e}", file=sys.stderr)
+        return 2
+    except CliError as e:
+        print(f"aquabev: {e}", file=sys.stderr)
+        return e.code
+    except BusError as e:
+        print(f"aquabev: bus error: {e}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print("aquabev: interrupted", file=sys.stderr)
+        return 130
+    return int(rc or 0)

@@ -1,0 +1,16 @@
+"""`aquabev sim ...`: the hardware stand-ins. Each sim_shim part registers its subcommand here."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+# Modules with register(subparsers) adding one `aquabev sim <name>` each. Imports stay light.
+SIM_MODULES: list[str] = []
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sim", help="simulators and emulators that stand in for hardware")
+    s = p.add_subparsers(dest="sim_cmd", required=True, metavar="SUBCOMMAND")
+    for mod in SIM_MODULES:
+        importlib.import_module(mod).register(s)

@@ -1,0 +1,152 @@
+"""Profiles: TOML files in `config/` loaded into typed structs that reject unknown keys and wrong types.
+
+A name resolves to `config/NAME.toml` (in the working directory, else beside this package); a path is
+read as is. Errors name the file, the key, what was expected and what was found (ProfileError).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+import msgspec
+
+from bus.config import BusConfig, check_endpoint
+
+REPO_CONFIG = Path(__file__).resolve().parents[1] / "config"
+ENV_PROFILE = "AQUABEV_PROFILE"
+ENV_ROUTER = "AQUABEV_ROUTER"  # overrides [bus].router: lets several stacks share one machine
+
+
+class ProfileError(Exception):
+    """A profile that cannot be used. str() is the one-line message for the user."""
+
+
+class ProcessEntry(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    name: str
+    module: str  # run as `python -m MODULE ARGS...`
+    args: list[str] = []
+    restart: Literal["never", "on-failure", "always"] = "on-failure"
+    restart_budget: int = 3  # restarts allowed before giving up (and requesting a mission abort)
+    backoff_s: float = 0.5  # first restart delay; doubles each time, capped at backoff_max_s
+    backoff_max_s: float = 10.0
+    enabled: bool = True
+    env: dict[str, str] = {}
+
+
+class LauncherConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    sigint_timeout_s: float = 5.0
+    sigterm_timeout_s: float = 3.0
+    state_period_s: float = 1.0
+    abort_on_budget: bool = True
+
+
+class RecorderConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    topics: list[str] = []  # empty: every recorded catalog topic
+    flush_period_s: float = 0.25  # what a SIGKILL can lose at most
+    include_service_topics: bool = True  # `<service>/log` and `<service>/health`
+
+
+class Profile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    name: str = ""
+    description: str = ""
+    clock: Literal["wall", "sim"] = "wall"  # sim: services follow `sim/clock` (simulation and replay)
+    bus: BusConfig = msgspec.field(default_factory=BusConfig)
+    launcher: LauncherConfig = msgspec.field(default_factory=LauncherConfig)
+    recorder: RecorderConfig = msgspec.field(default_factory=RecorderConfig)
+    processes: list[ProcessEntry] = []
+    # Component tables are added here as components land; each owns its struct in <component>/config.py.
+
+    def process(self, name: str) -> ProcessEntry | None:
+        return next((p for p in self.processes if p.name == name), None)
+
+
+def resolve(name_or_path: str | os.PathLike[str]) -> Path:
+    s = str(name_or_path)
+    if s.endswith(".toml") or "/" in s or os.sep in s:
+        return Path(s)
+    for base in (Path.cwd() / "config", REPO_CONFIG):
+        p = base / f"{s}.toml"
+        if p.exists():
+            return p
+    return REPO_CONFIG / f"{s}.toml"
+
+
+_PATH_RE = re.compile(r"^(?P<msg>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.S)
+
+
+def _key_of(path: str) -> str:
+    # msgspec paths look like `.bus.lease_ms` or `.processes[2].restart`
+    return path.lstrip(".") or "(top level)"
+
+
+def _friendly(msg: str) -> str:
+    m = re.match(r"Expected `(.+?)`, got `(.+?)`", msg)
+    if m:
+        return f"expected {m.group(1)}, found {m.group(2)}"
+    m = re.match(r"Object contains unknown field `(.+?)`", msg)
+    if m:
+        return f"unknown key {m.group(1)!r}"
+    m = re.match(r"Object missing required field `(.+?)`", msg)
+    if m:
+        return f"missing required key {m.group(1)!r}"
+    m = re.match(r"Invalid enum value (.+)", msg)
+    if m:
+        return f"expected one of the allowed values, found {m.group(1)}"
+    return msg
+
+
+def parse(data: dict[str, Any], source: str) -> Profile:
+    try:
+        prof = msgspec.convert(data, Profile, strict=True)
+    except msgspec.ValidationError as e:
+        m = _PATH_RE.match(str(e))
+        assert m is not None
+        path, msg = m.group("path") or "", m.group("msg")
+        if msg.startswith("Object contains unknown field"):
+            field = re.search(r"`(.+?)`", msg)
+            key = _key_of(path + "." + field.group(1)) if field else _key_of(path)
+        else:
+            key = _key_of(path)
+            field = re.match(r"^([a-z_]+): (.*)$", msg, re.S)
+            if field:  # a check in __post_init__ names its own field
+                key, msg = _key_of(path + "." + field.group(1)), field.group(2)
+        raise ProfileError(f"{source}: key {key}: {_friendly(msg)}") from None
+    router = os.environ.get(ENV_ROUTER)
+    if router:
+        try:
+            check_endpoint(router)
+        except ValueError as e:
+            raise ProfileError(f"environment {ENV_ROUTER}: {e}") from None
+        prof.bus.router = router
+    names = [p.name for p in prof.processes]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise ProfileError(f"{source}: key processes: duplicate process names {sorted(dup)}")
+    return prof
+
+
+def load(name_or_path: str | os.PathLike[str] | None = None) -> Profile:
+    """Load a profile by name or path; None means $AQUABEV_PROFILE, else the embedded `sim`."""
+    target = name_or_path or os.environ.get(ENV_PROFILE) or "sim"
+    path = resolve(target)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ProfileError(f"{path}: no such profile file (names resolve to config/NAME.toml)") from None
+    except OSError as e:
+        raise ProfileError(f"{path}: cannot read: {e.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ProfileError(f"{path}: not valid TOML: {e}") from None
+    data.setdefault("name", path.stem)
+    prof = parse(data, str(path))
+    return prof
+
+
+def to_dict(prof: Profile) -> dict[str, Any]:
+    return msgspec.to_builtins(prof)

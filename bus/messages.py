@@ -1,0 +1,172 @@
+"""Typed structs for small state and command messages, sent as JSON (msgspec) with a JSON Schema.
+
+Times are `int` nanoseconds since the Unix epoch (`stamp_ns`): the time of the measurement a
+message derives from. Units are SI; frames follow DESIGN (world NED, base_link FRD).
+"""
+
+from __future__ import annotations
+
+import msgspec
+
+
+class Struct(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    pass
+
+
+class LinkStats(Struct):
+    up: bool = False
+    packets: int = 0
+    lost: int = 0
+    bad_crc: int = 0
+    heartbeat_age_s: float | None = None
+
+
+class VehicleState(Struct):
+    stamp_ns: int
+    armed: bool = False
+    mode: str = "UNKNOWN"
+    depth_m: float | None = None
+    depth_source: str = ""  # "SCALED_PRESSURE2" or "VFR_HUD"
+    roll: float = 0.0
+    pitch: float = 0.0
+    yaw: float = 0.0
+    battery_v: float | None = None
+    battery_pct: float | None = None
+    leak: bool = False
+    failsafe: list[str] = []
+    status_text: str = ""
+    link: LinkStats = msgspec.field(default_factory=LinkStats)
+
+
+class NavState(Struct):
+    stamp_ns: int
+    frame_id: str = "world"
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)  # NED, m
+    orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)  # x, y, z, w (body FRD in NED)
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # NED, m/s
+    yaw: float = 0.0
+    covariance: list[float] = []  # row-major, over (x, y, z, vx, vy, vz, yaw)
+    valid: bool = True
+    reason: str = ""
+
+
+class Setpoint(Struct):
+    stamp_ns: int
+    valid_until_ns: int
+    frame_id: str = "world"
+    position: tuple[float, float, float] | None = None
+    velocity: tuple[float, float, float] | None = None
+    yaw: float | None = None
+    yaw_rate: float | None = None
+    source: str = ""
+
+
+class MissionStatus(Struct):
+    stamp_ns: int
+    state: str
+    mission_id: str = ""
+    coverage_pct: float = 0.0
+    targets_total: int = 0
+    targets_covered: int = 0
+    explored_area_m2: float = 0.0
+    elapsed_s: float = 0.0
+    collisions: int = 0
+    vlm_calls: int = 0
+    deviations: int = 0
+    waypoint: tuple[float, float] | None = None
+    message: str = ""
+
+
+class RangeImage(Struct):
+    """One Sonar 3D-15 range image: `pixels` are uint16 little-endian, row-major, height × width."""
+
+    stamp_ns: int
+    sequence_id: int
+    width: int
+    height: int
+    fov_h_rad: float
+    fov_v_rad: float
+    scale_m: float  # metres per range unit
+    pixels: bytes
+    frequency_mode: str = ""
+    device_time_ns: int | None = None
+
+
+class ServiceHealth(Struct):
+    stamp_ns: int
+    service: str
+    state: str = "ok"  # ok | degraded | error
+    input_rates_hz: dict[str, float] = {}
+    expected_rates_hz: dict[str, float] = {}
+    decode_errors: int = 0
+    last_error: str = ""
+    counters: dict[str, int] = {}
+
+
+class SimClock(Struct):
+    stamp_ns: int  # simulated (or replayed) time
+    wall_ns: int  # publisher's wall clock when it was sent
+    speed: float = 1.0
+    source: str = "sim"  # sim | replay
+
+
+class TargetTruth(Struct):
+    id: int
+    position: tuple[float, float]
+    radius_m: float
+    covered: bool = False
+
+
+class SimTruth(Struct):
+    stamp_ns: int
+    world_id: str = ""
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    collisions: int = 0
+    in_contact: bool = False
+    targets: list[TargetTruth] = []
+
+
+class ProcessState(Struct):
+    name: str
+    module: str
+    state: str  # starting | running | backoff | failed | stopped
+    pid: int | None = None
+    restarts: int = 0
+    exit_code: int | None = None
+    message: str = ""
+
+
+class LauncherState(Struct):
+    stamp_ns: int
+    profile: str
+    state: str  # running | stopping | stopped
+    processes: list[ProcessState] = []
+
+
+class Latency(Struct):
+    stamp_ns: int
+    service: str
+    latency_ms: float
+
+
+STRUCTS: dict[str, type[Struct]] = {
+    f"aquabev.{cls.__name__}": cls
+    for cls in (
+        VehicleState,
+        NavState,
+        Setpoint,
+        MissionStatus,
+        RangeImage,
+        ServiceHealth,
+        SimClock,
+        SimTruth,
+        LauncherState,
+        Latency,
+    )
+}
+
+
+def json_schema(schema_name: str) -> dict:
+    return msgspec.json.schema(STRUCTS[schema_name])
