@@ -106,7 +106,9 @@ def to_foxglove(fields: dict[str, np.ndarray], stamp_ns: int, grid: BevGrid = DE
 
     names = list(fields)
     stack = np.stack([np.asarray(fields[n], dtype=np.float32).T for n in names], axis=-1)  # (cols, rows, F)
-    g = Grid(frame_id=frame_id, column_count=grid.rows, row_stride=grid.rows * 4 * len(names), cell_stride=4 * len(names))
+    g = Grid(
+        frame_id=frame_id, column_count=grid.rows, row_stride=grid.rows * 4 * len(names), cell_stride=4 * len(names)
+    )
     g.timestamp.FromNanoseconds(stamp_ns)
     g.cell_size.x = grid.cell_m
     g.cell_size.y = grid.cell_m

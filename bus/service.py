@@ -65,7 +65,7 @@ class Service:
         self.name = name
         self.profile = config if config is not None else profile_mod.load()
         self._owns_bus = bus is None
-        self.bus = bus if bus is not None else Bus.open(self.profile.bus)
+        self.bus = bus if bus is not None else Bus.open(self.profile.bus, retry_s=10.0)
         self.clock: Clock = clock if clock is not None else self._default_clock()
         self._inbox: queue.Queue[tuple[Callable[..., None], tuple[Any, ...]]] = queue.Queue(maxsize=10000)
         self._latest: dict[str, tuple[Callable[..., None], tuple[Any, ...]]] = {}
@@ -154,7 +154,7 @@ class Service:
         pylevel = {"debug": 10, "info": 20, "warning": 30, "error": 40, "fatal": 50}[level]
         self.logger.log(pylevel, message)
         print(f"[{self.name}] {level.upper()}: {message}", file=sys.stderr, flush=True)
-        msg = Log(level=LOG_LEVELS[level], message=message, name=self.name)
+        msg = Log(level=LOG_LEVELS[level], message=message, name=self.name)  # type: ignore[arg-type]
         t = self.clock.now_ns() or time.time_ns()
         msg.timestamp.FromNanoseconds(t)
         try:

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -75,13 +77,25 @@ def zenoh_config(cfg: BusConfig, role: str = "client", listen: list[str] | None 
     return conf
 
 
-def open_session(cfg: BusConfig, role: str = "client", listen: list[str] | None = None) -> zenoh.Session:
-    conf = zenoh.Config.from_json5(json.dumps(zenoh_config(cfg, role, listen)))
-    try:
-        return zenoh.open(conf)
-    except zenoh.ZError as e:
-        where = cfg.router
-        raise BusError(f"cannot open a Zenoh {role} session ({where}): {e}") from None
+def _clean(err: object) -> str:
+    """Zenoh errors end in Rust source locations; users need the sentence, not the path."""
+    return re.sub(r"\s+at /\S+", "", str(err)).strip()
+
+
+def open_session(
+    cfg: BusConfig, role: str = "client", listen: list[str] | None = None, retry_s: float = 0.0
+) -> zenoh.Session:
+    """Open a session; a client retries for retry_s seconds while the router is not up yet."""
+    conf_json = json.dumps(zenoh_config(cfg, role, listen))
+    deadline = time.monotonic() + retry_s
+    while True:
+        try:
+            return zenoh.open(zenoh.Config.from_json5(conf_json))
+        except zenoh.ZError as e:
+            if role == "client" and time.monotonic() < deadline:
+                time.sleep(0.2)
+                continue
+            raise BusError(f"cannot open a Zenoh {role} session ({cfg.router}): {_clean(e)}") from None
 
 
 def _qos(topic: str) -> dict[str, Any]:
@@ -104,7 +118,11 @@ class Publisher:
             from zenoh import ext
 
             self._pub: Any = ext.declare_advanced_publisher(
-                bus.session, zkey, encoding=self._enc, cache=ext.CacheConfig(1), publisher_detection=True,
+                bus.session,
+                zkey,
+                encoding=self._enc,
+                cache=ext.CacheConfig(1),
+                publisher_detection=True,
                 **_qos(topic),
             )
         else:
@@ -133,8 +151,8 @@ class Bus:
         self.decode_errors = 0
 
     @classmethod
-    def open(cls, cfg: BusConfig) -> Bus:
-        return cls(open_session(cfg), cfg.vehicle, cfg)
+    def open(cls, cfg: BusConfig, retry_s: float = 0.0) -> Bus:
+        return cls(open_session(cfg, retry_s=retry_s), cfg.vehicle, cfg)
 
     def key(self, topic: str) -> str:
         return topics.key(self.vehicle, topic)
@@ -160,7 +178,6 @@ class Bus:
         A payload that does not decode is counted and passed to on_error, never raised.
         """
         schema = None if raw else topics.schema_of(topic)
-        import time
 
         def cb(sample: zenoh.Sample) -> None:
             name = topics.name_of(self.vehicle, str(sample.key_expr))
@@ -182,7 +199,7 @@ class Bus:
         if t is not None and t.latched:
             from zenoh import ext
 
-            sub = ext.declare_advanced_subscriber(
+            sub: Any = ext.declare_advanced_subscriber(
                 self.session, zkey, cb, history=ext.HistoryConfig(detect_late_publishers=True, max_samples=1)
             )
         else:
@@ -213,7 +230,9 @@ class Bus:
         """Ask a queryable; returns its JSON reply (possibly an error reply). Raises QueryTimeout."""
         timeout = self.cfg.query_timeout_s if timeout_s is None else timeout_s
         replies = self.session.get(
-            self.key(name), payload=codec.encode_json(body or {}), timeout=timeout,
+            self.key(name),
+            payload=codec.encode_json(body or {}),
+            timeout=timeout,
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
         for reply in replies:

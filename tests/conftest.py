@@ -46,8 +46,12 @@ def wait_for(pred, timeout_s: float = 10.0, period_s: float = 0.05):  # type: ig
 def run_cli(*args: str, endpoint: str | None = None, timeout: float = 60, **kw) -> subprocess.CompletedProcess:  # type: ignore[no-untyped-def]
     return subprocess.run(
         [sys.executable, "-m", "aquabev", *args],
-        cwd=kw.pop("cwd", REPO), env=child_env(endpoint, **kw.pop("env", {})),
-        capture_output=True, text=True, timeout=timeout, **kw,
+        cwd=kw.pop("cwd", REPO),
+        env=child_env(endpoint, **kw.pop("env", {})),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        **kw,
     )
 
 
@@ -62,8 +66,12 @@ def endpoint(monkeypatch: pytest.MonkeyPatch) -> str:
 def router(endpoint: str) -> Iterator[str]:
     """A real router process (`python -m bus.router`) on a free port; yields its endpoint."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "bus.router"], cwd=REPO, env=child_env(endpoint),
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [sys.executable, "-m", "bus.router"],
+        cwd=REPO,
+        env=child_env(endpoint),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
     assert proc.stdout is not None
     line = proc.stdout.readline()

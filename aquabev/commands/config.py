@@ -26,7 +26,7 @@ def check(args: argparse.Namespace) -> int:
         print(json.dumps(data, indent=2))
     else:
         print(f"# {profile_mod.resolve(args.profile)}: valid")
-        print(tomli_w.dumps(_drop_none(data)))
+        print(tomli_w.dumps(_drop_none(data)))  # type: ignore[arg-type]
     return 0
 
 

@@ -1,7 +1,64 @@
-"""Filled in below."""
+"""`aquabev up PROFILE` and `aquabev down`: start and stop a whole stack."""
+
+from __future__ import annotations
 
 import argparse
+import os
+import signal
+import time
+from pathlib import Path
+
+from aquabev.errors import CliError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    pass
+    p = sub.add_parser("up", help="start the router and the profile's process table (foreground)")
+    p.add_argument("profile", nargs="?", default="sim", help="profile name or path (default: sim)")
+    p.add_argument("--only", nargs="+", metavar="NAME", help="start only these processes of the table")
+    p.add_argument("--logs", metavar="DIR", help="write each child's output to DIR/NAME.log")
+    p.set_defaults(func=up)
+    d = sub.add_parser("down", help="stop a running stack (asks its launcher over the bus)")
+    d.add_argument("--profile", default=None, help="profile of the running stack (default: sim)")
+    d.set_defaults(func=down)
+
+
+def up(args: argparse.Namespace) -> int:
+    from aquabev import profile as profile_mod
+    from aquabev.launcher import Launcher
+
+    prof = profile_mod.load(args.profile)
+    path = str(profile_mod.resolve(args.profile).resolve())
+    names = {p.name for p in prof.processes}
+    bad = [n for n in args.only or [] if n not in names]
+    if bad:
+        raise CliError(f"--only: {', '.join(bad)} not in the process table of {path}", 2)
+    return Launcher(prof, path, Path(args.logs) if args.logs else None, args.only).run()
+
+
+def down(args: argparse.Namespace) -> int:
+    from aquabev import profile as profile_mod
+    from aquabev.launcher import pidfile
+    from bus.session import Bus, BusError, QueryTimeout
+
+    prof = profile_mod.load(args.profile)
+    try:
+        with Bus.open(prof.bus) as bus:
+            reply = bus.query("launcher/cmd/stop", {}, timeout_s=prof.bus.query_timeout_s)
+            if "error" not in reply:
+                print(f"stopping: {', '.join(reply.get('stopping', []))}")
+                return 0
+    except (BusError, QueryTimeout):
+        pass
+    pf = pidfile(prof)
+    if pf.exists():  # the launcher's bus is gone but its process may not be
+        pid = int(pf.read_text())
+        try:
+            os.kill(pid, signal.SIGTERM)
+            print(f"sent SIGTERM to launcher pid {pid}")
+            for _ in range(100):
+                time.sleep(0.1)
+                os.kill(pid, 0)
+        except ProcessLookupError:
+            return 0
+        return 0
+    raise CliError(f"no stack is running on {prof.bus.router}", 1)

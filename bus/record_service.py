@@ -1,0 +1,82 @@
+"""The recorder process: every recorded catalog topic (or a chosen subset) into one MCAP file.
+
+`python -m bus.record_service OUT.mcap [--topics ...]`, or `aquabev record`. Payloads are written as
+received (no re-encoding); the schema comes from the sample's Zenoh encoding, else the catalog.
+"""
+
+from __future__ import annotations
+
+import argparse
+import queue
+import sys
+from typing import Any
+
+from bus import codec, topics
+from bus.clock import Clock
+from bus.recorder import McapRecorder
+from bus.service import Service
+from bus.session import Bus
+
+
+class RecorderService(Service):
+    def __init__(
+        self,
+        out: str,
+        topic_names: list[str] | None = None,
+        bus: Bus | None = None,
+        clock: Clock | None = None,
+        config: Any = None,
+    ):
+        super().__init__("recorder", bus, clock, config)
+        from aquabev import profile as profile_mod
+
+        cfg = self.profile.recorder
+        wanted = topic_names or cfg.topics or topics.recorded_topics()
+        unknown = [t for t in wanted if t not in topics.CATALOG and not topics.is_service_topic(t)]
+        if unknown:
+            raise ValueError(f"not in the topic catalog: {', '.join(unknown)}")
+        self.wanted = set(wanted)
+        self.service_topics = cfg.include_service_topics and not topic_names
+        self.rec = McapRecorder(out, profile_mod.to_dict(self.profile), cfg.flush_period_s)
+        self._q: queue.Queue[tuple[str, bytes, str, int]] = queue.Queue(maxsize=100000)
+        self.bus.subscribe("**", self._on_sample, raw=True)
+        self.every(cfg.flush_period_s, self.rec.maybe_flush, wall=True)
+
+    def _on_sample(self, name: str, raw: tuple[bytes, str], recv_ns: int) -> None:
+        if name in self.wanted or (self.service_topics and topics.is_service_topic(name)):
+            data, enc = raw
+            try:
+                self._q.put_nowait((name, data, enc, recv_ns))
+            except queue.Full:
+                self.count("dropped")
+            self._wake()
+
+    def spin_once(self, timeout_s: float = 0.05) -> None:
+        super().spin_once(timeout_s)
+        while True:
+            try:
+                name, data, enc, t = self._q.get_nowait()
+            except queue.Empty:
+                break
+            schema = codec.schema_from_encoding(enc) or topics.schema_of(name)
+            self.rec.write(name, schema, data, t)
+            self.count("recorded")
+
+    def on_stop(self) -> None:
+        self.spin_once(0)
+        self.rec.close()
+        print(
+            f"recorded {self.rec.total} messages on {len(self.rec.counts)} topics to {self.rec.path}", file=sys.stderr
+        )
+
+
+def main(argv: list[str] | None = None, bus: Bus | None = None, clock: Clock | None = None, config: Any = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bus.record_service", description="Record the bus to MCAP.")
+    ap.add_argument("out", help="output .mcap file")
+    ap.add_argument("--topics", nargs="+", help="topic names (default: every recorded catalog topic)")
+    args = ap.parse_args(argv)
+    return RecorderService(args.out, args.topics, bus, clock, config).run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,61 @@
+"""Two real processes over Zenoh through the router: every message type, and request/reply."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+
+from tests.conftest import REPO, child_env, wait_for
+from tests.peers.samples import samples
+
+
+def start_peer(endpoint: str) -> subprocess.Popen:
+    p = subprocess.Popen(
+        [sys.executable, "-m", "tests.peers.sample_peer"],
+        cwd=REPO,
+        env=child_env(endpoint),
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert p.stdout is not None and p.stdout.readline().strip() == "READY"
+    return p
+
+
+def test_every_message_type_crosses_processes(router, bus_client):
+    bus = bus_client()
+    got: dict = {}
+    lock = threading.Lock()
+    expected = samples()
+    for t in expected:
+        bus.subscribe(t, lambda name, msg, _r: (lock.acquire(), got.__setitem__(name, msg), lock.release()))
+    peer = start_peer(router)
+    try:
+        import time
+
+        time.sleep(0.5)  # subscriptions propagate through the router
+        peer.stdin.write("go\n")
+        peer.stdin.flush()
+        assert peer.stdout.readline().strip() == "SENT"
+        assert wait_for(lambda: len(got) == len(expected), 15), sorted(set(expected) - set(got))
+        for t, msg in expected.items():
+            assert got[t] == msg, t
+    finally:
+        peer.stdin.write("done\n")
+        peer.stdin.flush()
+        peer.wait(10)
+
+
+def test_request_reply_and_error_shape(router, bus_client):
+    bus = bus_client()
+    peer = start_peer(router)
+    try:
+        reply = bus.query("mission/cmd/status", {"q": 1}, timeout_s=5)
+        assert reply == {"ok": True, "echo": {"q": 1}}
+        err = bus.query("mission/cmd/start", {}, timeout_s=5)
+        assert err == {"error": "preflight failed: no pose", "error_type": "PermissionError"}
+    finally:
+        peer.stdin.write("go\ndone\n")
+        peer.stdin.flush()
+        peer.wait(10)
