@@ -15,6 +15,7 @@ from typing import Any, Literal
 import msgspec
 
 from bus.config import BusConfig, check_endpoint
+from sim_shim.config import SimConfig
 
 REPO_CONFIG = Path(__file__).resolve().parents[1] / "config"
 ENV_PROFILE = "AQUABEV_PROFILE"
@@ -58,6 +59,7 @@ class Profile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     launcher: LauncherConfig = msgspec.field(default_factory=LauncherConfig)
     recorder: RecorderConfig = msgspec.field(default_factory=RecorderConfig)
     processes: list[ProcessEntry] = []
+    sim: SimConfig | None = None
     # Component tables are added here as components land; each owns its struct in <component>/config.py.
 
     def process(self, name: str) -> ProcessEntry | None:

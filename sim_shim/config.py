@@ -1,0 +1,69 @@
+"""The `[sim]` profile table: which world, camera, water, sonar and physics settings the simulator uses."""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import msgspec
+
+# The BlueROV2 low-light HD camera at its native 1280×720, with the 80° horizontal FOV the BEV grid assumes.
+BASE_WIDTH, BASE_HEIGHT = 1280, 720
+BASE_FX = (BASE_WIDTH / 2) / math.tan(math.radians(80.0) / 2)
+
+WaterType = Literal["ocean", "coastal", "turbid", "pool"]
+
+
+class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    world: str = "L-1"  # world id TOPOLOGY-SEED (L, S, O, K, E) or `pool`
+    camera_rate_hz: float = 10.0
+    camera_width: int = 320
+    camera_height: int = 180
+    # Intrinsics in pixels; None: the BlueROV2's 1280×720 intrinsics scaled to camera_width × camera_height.
+    camera_fx: float | None = None
+    camera_fy: float | None = None
+    jpeg_quality: int = 85
+    water_type: WaterType = "coastal"
+    visibility_m: float | None = None  # None: the water type's own; else scales attenuation to this visibility
+    lights: bool = False  # vehicle lamps: light falloff with range and off-axis angle
+    sonar_rate_hz: float = 5.0  # 0 disables the sonar rays
+    sonar_mode: Literal["low-frequency", "high-frequency"] = "low-frequency"
+    physics_dt_s: float = 0.002
+    speed: float = 1.0  # cap on sim time / wall time; 0 = as fast as the CPU allows
+    truth_rate_hz: float = 10.0
+    clock_rate_hz: float = 100.0  # sim/clock messages per simulated second
+    seed: int = 0  # sensor noise
+
+    def __post_init__(self) -> None:
+        for name in ("camera_rate_hz", "physics_dt_s", "truth_rate_hz", "clock_rate_hz"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name}: must be > 0, found {getattr(self, name)}")
+        for name in ("sonar_rate_hz", "speed"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name}: must be >= 0, found {getattr(self, name)}")
+        if not (16 <= self.camera_width <= 1920 and 16 <= self.camera_height <= 1080):
+            raise ValueError(f"camera_width: {self.camera_width}×{self.camera_height} is outside 16..1920 × 16..1080")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ValueError(f"jpeg_quality: must be 1..100, found {self.jpeg_quality}")
+        if self.visibility_m is not None and self.visibility_m <= 0:
+            raise ValueError(f"visibility_m: must be > 0, found {self.visibility_m}")
+        fx, fy = self.intrinsics()[:2]
+        if abs(fx - fy) > 1e-3 * fx:
+            raise ValueError(f"camera_fy: MuJoCo cameras have square pixels; fx={fx:g} and fy={fy:g} differ")
+        if not 0.001 <= self.physics_dt_s <= 0.02:
+            raise ValueError(f"physics_dt_s: must be in 0.001..0.02, found {self.physics_dt_s}")
+
+    def intrinsics(self) -> tuple[float, float, float, float]:
+        """(fx, fy, cx, cy) in pixels of the rendered image; the principal point is the image centre."""
+        s = self.camera_width / BASE_WIDTH
+        fx = self.camera_fx if self.camera_fx is not None else BASE_FX * s
+        fy = self.camera_fy if self.camera_fy is not None else fx
+        return fx, fy, self.camera_width / 2, self.camera_height / 2
+
+    def hfov_deg(self) -> float:
+        fx = self.intrinsics()[0]
+        return math.degrees(2 * math.atan(self.camera_width / 2 / fx))
+
+    def vfov_deg(self) -> float:
+        fy = self.intrinsics()[1]
+        return math.degrees(2 * math.atan(self.camera_height / 2 / fy))

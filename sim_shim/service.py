@@ -1,0 +1,145 @@
+"""The simulator service (`python -m sim_shim`): steps the MuJoCo world, owns simulated time and drives
+`sim/clock`, publishes `camera/image` (JPEG) and `camera/calibration` at the profile's rate, `sim/truth`, and
+casts the sonar rays for the Sonar 3D-15 emulator. Paced by the `[sim].speed` cap (0 = as fast as it can)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from bus import messages
+from bus.clock import Clock, FollowedClock
+from bus.service import Service
+from bus.session import Bus
+from sim_shim.config import SimConfig
+from sim_shim.simulator import Simulator
+
+CommandSource = Callable[[int, Simulator], "np.ndarray | None"]  # (sim ns, sim) → 6-axis command, or None
+
+
+def jpeg(rgb: np.ndarray, quality: int) -> bytes:
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise RuntimeError("JPEG encoding failed")
+    return buf.tobytes()
+
+
+def compressed_image(stamp_ns: int, data: bytes):  # type: ignore[no-untyped-def]
+    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+
+    msg = CompressedImage(frame_id="camera", data=data, format="jpeg")
+    msg.timestamp.FromNanoseconds(stamp_ns)
+    return msg
+
+
+def calibration(stamp_ns: int, cfg: SimConfig):  # type: ignore[no-untyped-def]
+    from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
+
+    fx, fy, cx, cy = cfg.intrinsics()
+    msg = CameraCalibration(frame_id="camera", width=cfg.camera_width, height=cfg.camera_height,
+                            distortion_model="plumb_bob", D=[0.0] * 5, K=[fx, 0, cx, 0, fy, cy, 0, 0, 1],
+                            R=[1, 0, 0, 0, 1, 0, 0, 0, 1], P=[fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0])
+    msg.timestamp.FromNanoseconds(stamp_ns)
+    return msg
+
+
+class SimService(Service):
+    def __init__(self, bus: Bus | None = None, clock: Clock | None = None, config: Any = None,
+                 command_source: CommandSource | None = None, start_ns: int | None = None):
+        super().__init__("sim_shim", bus, clock if clock is not None else FollowedClock("manual"), config)
+        self.cfg: SimConfig = getattr(self.profile, "sim", None) or SimConfig()
+        self.sim = Simulator(self.cfg, start_ns=start_ns if start_ns is not None else time.time_ns())
+        self.command_source = command_source
+        self.tick_s = 1.0 / self.cfg.clock_rate_hz
+        self._next: dict[str, int] = {}
+        self._wall0 = 0
+        self._sim0 = 0
+        self.frames = 0
+
+    def _due(self, name: str, rate_hz: float) -> bool:
+        if rate_hz <= 0:
+            return False
+        t = self.sim.t_ns
+        nxt = self._next.get(name, t)
+        if t >= nxt:
+            self._next[name] = nxt + int(1e9 / rate_hz)
+            return True
+        return False
+
+    def on_start(self) -> None:
+        self._wall0, self._sim0 = time.monotonic_ns(), self.sim.t_ns
+        self.publish("camera/calibration", calibration(self.sim.t_ns, self.cfg))
+        self.log("info", f"world {self.sim.world.id}: {len(self.sim.world.structures)} structures, "
+                         f"{len(self.sim.world.targets)} target clusters; speed cap {self.cfg.speed:g}")
+
+    def tick(self) -> None:
+        """One clock tick of simulated time: physics, then whatever sensors are due, then pacing."""
+        if self.command_source is not None:
+            cmd = self.command_source(self.sim.t_ns, self.sim)
+            if cmd is not None:
+                self.sim.command = np.asarray(cmd, dtype=float)
+        self.sim.step(self.tick_s)
+        t = self.sim.t_ns
+        if isinstance(self.clock, FollowedClock):
+            self.clock.set_ns(t)
+        speed = self.cfg.speed
+        self.publish("sim/clock", messages.SimClock(stamp_ns=t, wall_ns=time.time_ns(), speed=speed or 0.0))
+        if self._due("camera", self.cfg.camera_rate_hz):
+            rgb, _depth = self.sim.render_rgb()
+            self.publish("camera/image", compressed_image(t, jpeg(rgb, self.cfg.jpeg_quality)))
+            self.sim.update_coverage()
+            self.frames += 1
+        if self._due("sonar", self.cfg.sonar_rate_hz):
+            self.sim.cast_sonar()
+        if self._due("truth", self.cfg.truth_rate_hz):
+            self.publish("sim/truth", self.sim.truth())
+        if speed > 0:
+            ahead_ns = (t - self._sim0) / speed - (time.monotonic_ns() - self._wall0)
+            if ahead_ns > 0:
+                time.sleep(ahead_ns / 1e9)
+
+    def spin_once(self, timeout_s: float = 0.05) -> None:
+        super().spin_once(0.0)
+        self._call(self.tick)
+
+    def on_stop(self) -> None:
+        self.sim.close()
+
+
+def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m sim_shim", description=__doc__)
+    ap.add_argument("--profile", help="profile name or path (default: $AQUABEV_PROFILE, else sim)")
+    ap.add_argument("--world", help="world id, overriding [sim].world (e.g. L-3, pool)")
+    ap.add_argument("--speed", type=float, help="cap on sim time per wall time (1.0 real time, 0 unlimited)")
+    args = ap.parse_args(sys.argv[1:] if bus is None else [])
+    import msgspec
+
+    from aquabev import profile as profile_mod
+    from sim_shim.worlds import WorldIdError, parse_world_id
+
+    try:
+        prof = config if config is not None else profile_mod.load(args.profile)
+        sim_cfg = getattr(prof, "sim", None) or SimConfig()
+        over: dict[str, Any] = {}
+        if args.world:
+            parse_world_id(args.world)
+            over["world"] = args.world
+        if args.speed is not None:
+            over["speed"] = args.speed
+        if over:
+            sim_cfg = msgspec.structs.replace(sim_cfg, **over)
+            sim_cfg.__post_init__()
+        prof.sim = sim_cfg
+        parse_world_id(sim_cfg.world)
+    except (profile_mod.ProfileError, WorldIdError, ValueError) as e:
+        print(f"sim_shim: {e}", file=sys.stderr)
+        return 2
+    svc = SimService(bus, clock, prof)
+    return svc.run()

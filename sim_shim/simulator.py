@@ -1,0 +1,146 @@
+"""The simulator core: one world in MuJoCo with the BlueROV2 Heavy, its camera and sonar, collisions and truth.
+
+Pure: no bus, no clock reads. Time is the simulation's own (`t_ns`, advanced by `step`); the service decides
+when to render and publish. The vehicle command (the normalised 6-axis command of docs/interfaces.md) is set by
+whoever flies it: the embedded ArduSub emulator, a test, or a trajectory.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+
+from bus import frames, messages
+from sim_shim import camera as cam_mod
+from sim_shim import sonar_rays, truth
+from sim_shim.config import SimConfig
+from sim_shim.mj import mujoco
+from sim_shim.vehicle_mujoco import MuJoCoVehicle, mj_to_ned
+from sim_shim.worlds import World, make_world
+from sim_shim.worlds.mjcf import SEG_STRUCTURE, seg_class_of_name, world_mjcf
+
+COLLISION_DEBOUNCE_S = 0.5  # contacts closer than this count as one collision
+
+
+class Simulator:
+    def __init__(self, config: SimConfig, world: World | None = None, start_ns: int = 0, render: bool = True):
+        self.config = config
+        self.world = world if world is not None else make_world(config.world)
+        self.model = mujoco.MjModel.from_xml_string(world_mjcf(self.world, config.vfov_deg()))
+        self.model.opt.timestep = config.physics_dt_s
+        self.data = mujoco.MjData(self.model)
+        self.vehicle = MuJoCoVehicle(self.model, self.data)
+        n, e, d, yaw = self.world.start
+        self.vehicle.reset((n, e, d), yaw)
+        self.t_ns = start_ns
+        self.command = np.zeros(6)
+        self.lock = threading.RLock()  # the sonar provider and the emulator may read from other threads
+        self.hull = {self.model.geom("rov_hull").id}
+        self.structure_geoms = {i for i in range(self.model.ngeom)
+                                if seg_class_of_name(self.model.geom(i).name) == SEG_STRUCTURE}
+        self.collisions = 0
+        self.in_contact = False
+        self._last_contact_ns: int | None = None
+        self.covered: set[int] = set()
+        self.rng = np.random.default_rng(config.seed)
+        self.water = cam_mod.WATER_TYPES[config.water_type].at_visibility(config.visibility_m)
+        self.camera = cam_mod.Camera(self.model, "rov_cam", config.camera_width, config.camera_height) if render else None
+        self.sonar = sonar_rays.SonarRayProvider(config.sonar_mode)
+        self.cam_id = self.model.camera("rov_cam").id
+        self.sonar_site = self.model.site("rov_sonar").id
+
+    # --- time ----------------------------------------------------------------------------------
+    def step(self, dt_s: float) -> None:
+        """Advance dt_s of simulated time with the current command; track hull-structure contacts."""
+        with self.lock:
+            self.vehicle.step(dt_s, self.command)
+            self.t_ns += int(round(max(1, round(dt_s / self.vehicle.dt)) * self.vehicle.dt * 1e9))
+            self._track_contacts()
+
+    def _track_contacts(self) -> None:
+        d = self.data
+        touching = False
+        for i in range(d.ncon):
+            c = d.contact[i]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if (g1 in self.hull and g2 in self.structure_geoms) or (g2 in self.hull and g1 in self.structure_geoms):
+                if c.dist <= 0.0:
+                    touching = True
+                    break
+        if touching:
+            if not self.in_contact and (self._last_contact_ns is None
+                                        or self.t_ns - self._last_contact_ns > COLLISION_DEBOUNCE_S * 1e9):
+                self.collisions += 1
+            self._last_contact_ns = self.t_ns
+        self.in_contact = touching
+
+    # --- sensors ---------------------------------------------------------------------------------
+    def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        return truth.camera_pose(self.model, self.data, self.cam_id)
+
+    def render_rgb(self) -> tuple[np.ndarray, np.ndarray]:
+        """(underwater RGB uint8, depth float32 m with inf for open water) of the camera now."""
+        assert self.camera is not None, "simulator built with render=False"
+        with self.lock:
+            rgb, depth = self.camera.render(self.data)
+        rng_m = self.camera.range_of(depth)
+        lamp = cam_mod.lamp_falloff(rng_m, 1.0 / self.camera.ray_scale) if self.config.lights else None
+        return cam_mod.form_image(rgb, rng_m, self.water, lamp, 0.01, self.rng), depth
+
+    def render_segmentation(self) -> np.ndarray:
+        assert self.camera is not None
+        with self.lock:
+            return self.camera.render_segmentation(self.data)
+
+    def cast_sonar(self) -> sonar_rays.SonarImage:
+        with self.lock:
+            pos = mj_to_ned(self.data.site_xpos[self.sonar_site])
+            r_mj = self.data.site_xmat[self.sonar_site].reshape(3, 3)
+            flip = np.diag([1.0, -1.0, -1.0])
+            img = sonar_rays.cast(self.model, self.data, pos, flip @ r_mj @ flip, self.sonar.mode, self.rng, self.t_ns,
+                                  self.vehicle.body)
+        self.sonar.update(img)
+        return img
+
+    def update_coverage(self, max_range_m: float = 6.4) -> None:
+        """A target cluster counts as covered once its centre was in the camera's view, within range, unoccluded."""
+        pos, r = self.camera_pose()
+        fx, fy, _, _ = self.config.intrinsics()
+        w, h = self.config.camera_width, self.config.camera_height
+        for t in self.world.targets:
+            if t.id in self.covered:
+                continue
+            p = np.array([t.position[0], t.position[1], t.parts[0].top_depth()])
+            rel = p - pos
+            o = r.T @ rel
+            if o[2] <= 0.1 or math.hypot(rel[0], rel[1]) > max_range_m:
+                continue
+            u, v = o[0] / o[2] * fx + w / 2, o[1] / o[2] * fy + h / 2
+            if not (0 <= u < w and 0 <= v < h):
+                continue
+            dist = float(np.linalg.norm(rel))
+            gid = np.zeros(1, np.int32)
+            with self.lock:
+                hit = mujoco.mj_ray(self.model, self.data, pos * [1, -1, -1], (rel / dist) * [1, -1, -1], None, 1,
+                                    self.vehicle.body, gid)
+            if hit < 0 or hit >= dist - 0.05:
+                self.covered.add(t.id)
+
+    def truth(self) -> messages.SimTruth:
+        with self.lock:
+            st = self.vehicle.state()
+        return truth.sim_truth(self.t_ns, self.world, st, self.collisions, self.in_contact, self.covered)
+
+    def set_pose(self, position_ned: tuple[float, float, float], yaw: float) -> None:
+        """Place the vehicle (datasets, tests): at rest, kinematics updated."""
+        with self.lock:
+            self.vehicle.reset(position_ned, yaw)
+
+    def yaw(self) -> float:
+        return frames.euler_from_quat(self.vehicle.state().orientation)[2]
+
+    def close(self) -> None:
+        if self.camera is not None:
+            self.camera.close()

@@ -1,0 +1,238 @@
+"""Ground truth: per-frame BEV labels two independent ways, their agreement, true world maps, and SimTruth.
+
+Labels live on bus/bev_grid.py's grid in the `bev` frame (camera position, camera heading, horizontal).
+A cell is *observed* when a visible surface point (seabed, structure or target) of the world lies in it; it is
+*structure* / *target* when such a visible point belongs to that class.
+
+- From the renders: every depth pixel is lifted to 3-D with the intrinsics and the camera pose, classified by
+  the segmentation render; each pixel also covers the surface between it and its same-class neighbours
+  (its footprint), sampled at quarter steps, so far cells are not missed between pixel rows.
+- From the geometry: for every cell, aim points on the analytic seabed (2×2 per cell) and up each structure's
+  column are tested by MuJoCo ray casting (mj_multiRay) from the camera: a seabed point is visible if nothing
+  is hit before it; a column point if the first hit is a structure inside the cell; points outside the camera
+  frustum are not seen. Classes come from the hit geom, never from the renders.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bus import frames, messages
+from bus.bev_grid import DEFAULT_GRID, FIELDS, BevGrid
+from sim_shim.mj import mujoco
+from sim_shim.vehicle_mujoco import mj_to_ned, ned_to_mj
+from sim_shim.worlds.mjcf import SEG_SEABED, SEG_STRUCTURE, SEG_TARGET, seg_class_of_name
+from sim_shim.worlds.model import World
+
+COLUMN_STEP_M = 0.08
+
+
+def camera_pose(model: mujoco.MjModel, data: mujoco.MjData, cam_id: int) -> tuple[np.ndarray, np.ndarray]:
+    """(camera position NED, rotation optical→NED 3×3) from MuJoCo's camera frame."""
+    pos = mj_to_ned(data.cam_xpos[cam_id])
+    r_mj = data.cam_xmat[cam_id].reshape(3, 3)  # columns: camera x (right), y (up), -z (back) in NWU
+    flip = np.diag([1.0, -1.0, -1.0])
+    # optical axes: x right = cam x, y down = -cam y, z forward = -cam z; then NWU → NED
+    r = flip @ r_mj @ np.diag([1.0, -1.0, -1.0])
+    return pos, r
+
+
+def _yaw_of(r_opt_to_ned: np.ndarray) -> float:
+    fwd = r_opt_to_ned[:, 2]
+    return math.atan2(fwd[1], fwd[0])
+
+
+def _mark(grid: BevGrid, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    out = np.zeros(grid.shape, np.uint8)
+    row, col, ok = grid.cell_of(x, y)
+    out[row[ok], col[ok]] = 1
+    return out
+
+
+def _majority(grid: BevGrid, x: np.ndarray, y: np.ndarray, is_cls: np.ndarray) -> np.ndarray:
+    """Cells where at least half of the visible samples are of the class."""
+    row, col, ok = grid.cell_of(x, y)
+    flat = row[ok] * grid.cols + col[ok]
+    tot = np.bincount(flat, minlength=grid.rows * grid.cols)
+    hit = np.bincount(flat, weights=is_cls[ok].astype(float), minlength=grid.rows * grid.cols)
+    return ((tot > 0) & (hit * 2 >= tot)).reshape(grid.shape).astype(np.uint8)
+
+
+def labels_from_renders(depth: np.ndarray, seg: np.ndarray, fx: float, fy: float, cx: float, cy: float,
+                        cam_pos: np.ndarray, r_opt: np.ndarray, grid: BevGrid = DEFAULT_GRID) -> dict[str, np.ndarray]:
+    h, w = depth.shape
+    u = np.arange(w) + 0.5
+    v = np.arange(h) + 0.5
+    uu, vv = np.meshgrid(u, v)
+    z = np.where(np.isfinite(depth), depth, np.nan)
+    pts = np.stack([(uu - cx) / fx * z, (vv - cy) / fy * z, z], axis=-1) @ r_opt.T + cam_pos  # NED
+    cls = np.where(np.isfinite(depth), seg, 0)
+    samples = [(pts.reshape(-1, 3), cls.reshape(-1))]
+    for axis in (0, 1):  # footprints: between neighbours on the same surface
+        a = pts[:-1] if axis == 0 else pts[:, :-1]
+        b = pts[1:] if axis == 0 else pts[:, 1:]
+        ca = cls[:-1] if axis == 0 else cls[:, :-1]
+        cb = cls[1:] if axis == 0 else cls[:, 1:]
+        za = z[:-1] if axis == 0 else z[:, :-1]
+        zb = z[1:] if axis == 0 else z[:, 1:]
+        same = (ca == cb) & (ca > 0) & (np.abs(za - zb) < 0.08 * np.fmin(za, zb) + 0.03)
+        for t in (0.25, 0.5, 0.75):
+            p = a[same] * (1 - t) + b[same] * t
+            samples.append((p, ca[same]))
+    p = np.concatenate([s[0] for s in samples])
+    c = np.concatenate([s[1] for s in samples])
+    good = c > 0
+    p, c = p[good], c[good]
+    yaw = _yaw_of(r_opt)
+    x, y = frames.world_to_bev(p[:, 0], p[:, 1], float(cam_pos[0]), float(cam_pos[1]), yaw)
+    return {
+        "structure": _mark(grid, x[c == SEG_STRUCTURE], y[c == SEG_STRUCTURE]),
+        "target": _majority(grid, x, y, c == SEG_TARGET),
+        "observability": _mark(grid, x, y),
+    }
+
+
+class GeometryLabeler:
+    """Labels from the world geometry with visibility ray casting (independent of the renderer)."""
+
+    def __init__(self, world: World, model: mujoco.MjModel, grid: BevGrid = DEFAULT_GRID, sub: int = 2):
+        self.world, self.model, self.grid, self.sub = world, model, grid, sub
+        self.geom_class = np.array([seg_class_of_name(model.geom(i).name) for i in range(model.ngeom)], np.int64)
+        self.rov_body = model.body("rov").id
+        # structure columns: (north, east, bottom depth, top depth, radius) of every part
+        cols = []
+        for s in world.structures:
+            for p in s.parts:
+                cols.append((p.center[0], p.center[1], p.center[2] + 10.0, p.top_depth(), p.footprint_radius()))
+        self.parts = np.array(cols) if cols else np.zeros((0, 5))
+        self.all_parts = [p for s in world.structures for p in s.parts] + [p for t in world.targets for p in t.parts]
+        self.group = np.array([1, 1, 1, 0, 1, 1], np.uint8)  # group 3 is the vehicle
+
+    def labels(self, data: mujoco.MjData, cam_pos: np.ndarray, r_opt: np.ndarray, fx: float, fy: float,
+               width: int, height: int) -> dict[str, np.ndarray]:
+        g = self.grid
+        yaw = _yaw_of(r_opt)
+        k = self.sub
+        off = (np.arange(k) + 0.5) / k * g.cell_m
+        xs = (np.arange(g.rows)[:, None] * g.cell_m + off[None, :]).ravel()
+        ys = (-g.y_half_m + np.arange(g.cols)[:, None] * g.cell_m + off[None, :]).ravel()
+        bx, by = np.meshgrid(xs, ys, indexing="ij")
+        bx, by = bx.ravel(), by.ravel()
+        n, e = frames.bev_to_world(bx, by, float(cam_pos[0]), float(cam_pos[1]), yaw)
+        d = self.world.seabed.depth_at(n, e)
+        for p in self.all_parts:  # the analytic top surface: seabed, targets and structures, the highest
+            d = np.minimum(d, p.top_at(n, e))
+        aims = [np.stack([n, e, d], axis=-1)]
+        kinds = [np.zeros(len(n), np.int8)]  # 0 surface aim, 1 structure column aim
+        for pn, pe, _bottom, top, rad in self.parts:
+            inside = np.hypot(n - pn, e - pe) <= rad + g.cell_m
+            if not inside.any():
+                continue
+            base = self.world.seabed.depth_at(n[inside], e[inside])
+            for h in np.arange(COLUMN_STEP_M / 2, base.max() - top + COLUMN_STEP_M, COLUMN_STEP_M):
+                aims.append(np.stack([n[inside], e[inside], base - h], axis=-1))
+                kinds.append(np.ones(int(inside.sum()), np.int8))
+        aim = np.concatenate(aims)
+        kind = np.concatenate(kinds)
+        rel = aim - cam_pos
+        # frustum: project into the image
+        opt = rel @ r_opt  # NED → optical
+        zc = opt[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = opt[:, 0] / zc * fx + width / 2
+            v = opt[:, 1] / zc * fy + height / 2
+        in_view = (zc > 0.05) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+        aim, kind, rel = aim[in_view], kind[in_view], rel[in_view]
+        dist_aim = np.linalg.norm(rel, axis=1)
+        vec = ned_to_mj(rel / dist_aim[:, None])
+        nray = len(vec)
+        geomid = np.full(nray, -1, np.int32)
+        dist = np.full(nray, -1.0)
+        if nray:
+            mujoco.mj_multiRay(self.model, data, ned_to_mj(cam_pos), np.ascontiguousarray(vec.ravel()), self.group, 1,
+                               self.rov_body, geomid, dist, None, nray, 60.0)
+        hit = geomid >= 0
+        cls = np.where(hit, self.geom_class[np.clip(geomid, 0, None)], 0)
+        hitp = cam_pos + rel / dist_aim[:, None] * np.where(hit, dist, 0)[:, None]
+        hx, hy = frames.world_to_bev(hitp[:, 0], hitp[:, 1], float(cam_pos[0]), float(cam_pos[1]), yaw)
+        ax, ay = frames.world_to_bev(aim[:, 0], aim[:, 1], float(cam_pos[0]), float(cam_pos[1]), yaw)
+        hr, hc, hok = g.cell_of(hx, hy)
+        ar, ac, aok = g.cell_of(ax, ay)
+        # seen: the first hit lies in the aimed cell (a column aim must meet a structure there)
+        vis = hit & (cls > 0) & hok & aok & (hr == ar) & (hc == ac) & ((kind == 0) | (cls == SEG_STRUCTURE))
+        sx, sy = ax[vis], ay[vis]
+        vc = cls[vis]
+        return {
+            "structure": _mark(g, sx[vc == SEG_STRUCTURE], sy[vc == SEG_STRUCTURE]),
+            "target": _majority(g, sx, sy, vc == SEG_TARGET),
+            "observability": _mark(g, sx, sy),
+        }
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> tuple[int, int]:
+    """(intersection, union) cell counts."""
+    a, b = a.astype(bool), b.astype(bool)
+    return int((a & b).sum()), int((a | b).sum())
+
+
+def agreement(pairs: list[tuple[dict[str, np.ndarray], dict[str, np.ndarray]]]) -> dict[str, float]:
+    """IoU per field over many frames (summed intersections over summed unions); 1.0 for an empty field."""
+    out = {}
+    for f in FIELDS:
+        inter = union = 0
+        for a, b in pairs:
+            i, u = iou(a[f], b[f])
+            inter, union = inter + i, union + u
+        out[f] = inter / union if union else 1.0
+    return out
+
+
+def world_maps(world: World, cell_m: float = 0.1) -> dict[str, np.ndarray]:
+    """True world maps on a north × east grid over the world's seabed, origin (seabed.n0, seabed.e0):
+    structure footprints, target footprints and the observable (navigable) area."""
+    sb = world.seabed
+    nrow = int(math.ceil((sb.n1 - sb.n0) / cell_m))
+    ncol = int(math.ceil((sb.e1 - sb.e0) / cell_m))
+    n = sb.n0 + (np.arange(nrow) + 0.5) * cell_m
+    e = sb.e0 + (np.arange(ncol) + 0.5) * cell_m
+    nn, ee = np.meshgrid(n, e, indexing="ij")
+    structure = np.zeros(nn.shape, bool)
+    for s in world.structures:
+        for p in s.parts:
+            structure |= _footprint(p, nn, ee)
+    target = np.zeros(nn.shape, bool)
+    for t in world.targets:
+        target |= np.hypot(nn - t.position[0], ee - t.position[1]) <= t.radius_m
+    b = world.bounds
+    inside = (nn >= b[0]) & (nn <= b[1]) & (ee >= b[2]) & (ee <= b[3])
+    if world.kind == "pool":
+        inside &= np.hypot(nn, ee) <= max(abs(b[0]), abs(b[1])) + 0.4
+    return {"structure": structure.astype(np.uint8), "target": target.astype(np.uint8),
+            "observability": (inside & ~structure).astype(np.uint8)}
+
+
+def _footprint(p, nn: np.ndarray, ee: np.ndarray) -> np.ndarray:  # type: ignore[no-untyped-def]
+    dn, de = nn - p.center[0], ee - p.center[1]
+    c, s = math.cos(p.yaw), math.sin(p.yaw)
+    lx, ly = c * dn + s * de, -s * dn + c * de
+    if p.shape == "ellipsoid":
+        return (lx / p.size[0]) ** 2 + (ly / p.size[1]) ** 2 <= 1
+    if p.shape == "box":
+        return (np.abs(lx) <= p.size[0]) & (np.abs(ly) <= p.size[1])
+    return np.hypot(dn, de) <= p.size[0]
+
+
+def sim_truth(stamp_ns: int, world: World, state, collisions: int, in_contact: bool,  # type: ignore[no-untyped-def]
+              covered: set[int]) -> messages.SimTruth:
+    return messages.SimTruth(
+        stamp_ns=stamp_ns, world_id=world.id, position=tuple(state.position), orientation=tuple(state.orientation),
+        velocity=tuple(state.velocity), collisions=collisions, in_contact=in_contact,
+        targets=[messages.TargetTruth(id=t.id, position=t.position, radius_m=t.radius_m, covered=t.id in covered)
+                 for t in world.targets],
+    )
+
+
+__all__ = ["GeometryLabeler", "agreement", "camera_pose", "labels_from_renders", "sim_truth", "world_maps",
+           "SEG_SEABED"]

@@ -1,0 +1,181 @@
+"""The BlueROV2 Heavy in MuJoCo: rigid body, near-neutral buoyancy, linear + quadratic damping per axis, and
+eight vectored T200 thrusters in the Heavy layout as MuJoCo actuators behind a 6-axis mixer.
+
+It implements the VehicleModel interface of docs/interfaces.md (`reset`, `step`, `state`). Frames: the world is
+NED and the body FRD at this interface; inside MuJoCo the world is NWU (x north, y west, z up) and the body FLU,
+a rotation by π about x of both (`ned_to_mj`, `quat_ned_to_mj`). Parameters follow von Benzon et al. (2022),
+"An open-source benchmark simulator: control of a BlueROV2 underwater robot".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from sim_shim.mj import mujoco
+import numpy as np
+
+MASS_KG = 13.5
+INERTIA = (0.26, 0.23, 0.37)
+HULL_HALF = (0.229, 0.288, 0.127)  # 457 × 575 × 254 mm
+ADDED_MASS_XY, ADDED_MASS_Z, ADDED_INERTIA = 9.1, 14.6, 0.12  # MuJoCo armature: translation is world-aligned
+LIN_DAMP = np.array([4.03, 6.22, 5.18, 0.07, 0.07, 0.07])  # X_u Y_v Z_w K_p M_q N_r
+QUAD_DAMP = np.array([18.18, 21.66, 36.99, 1.55, 1.55, 1.55])
+BUOYANCY_EXCESS = 0.005  # buoyancy exceeds weight by 0.5 %: near neutral, floats up slowly
+COB_ABOVE_COM_M = 0.02  # righting moment in roll and pitch
+THRUST_MAX_N = 40.0  # T200 at 16 V, forward/reverse averaged
+THRUSTER_TAU_S = 0.05
+GRAVITY = 9.81
+CAMERA_POS_FRD = (0.235, 0.0, 0.0)
+SONAR_POS_FRD = (0.235, 0.0, 0.10)
+
+# Thrusters in FRD: position, thrust direction. 1-4 horizontal at 45° (vectored), 5-8 vertical.
+_S = 1 / math.sqrt(2)
+THRUSTERS_FRD: list[tuple[tuple[float, float, float], tuple[float, float, float]]] = [
+    ((0.156, 0.111, 0.0), (_S, -_S, 0.0)),
+    ((0.156, -0.111, 0.0), (_S, _S, 0.0)),
+    ((-0.156, 0.111, 0.0), (_S, _S, 0.0)),
+    ((-0.156, -0.111, 0.0), (_S, -_S, 0.0)),
+    ((0.120, 0.218, -0.05), (0.0, 0.0, 1.0)),
+    ((0.120, -0.218, -0.05), (0.0, 0.0, 1.0)),
+    ((-0.120, 0.218, -0.05), (0.0, 0.0, 1.0)),
+    ((-0.120, -0.218, -0.05), (0.0, 0.0, 1.0)),
+]
+
+
+@dataclass
+class ModelState:
+    """Compatible with sim_shim/vehicle_model.py's ModelState (defined here until that module is merged)."""
+
+    position: tuple[float, float, float]  # NED, m
+    orientation: tuple[float, float, float, float]  # x, y, z, w: body FRD in NED
+    velocity: tuple[float, float, float]  # NED, m/s
+    body_rates: tuple[float, float, float]  # FRD, rad/s
+
+
+def ned_to_mj(p: np.ndarray | tuple[float, ...]) -> np.ndarray:
+    a = np.asarray(p, dtype=float)
+    return a * np.array([1.0, -1.0, -1.0])
+
+
+mj_to_ned = ned_to_mj  # the same rotation by π about x
+
+
+def quat_ned_to_mj(q_xyzw: tuple[float, float, float, float]) -> np.ndarray:
+    """(x, y, z, w) body FRD in NED → MuJoCo (w, x, y, z) body FLU in NWU."""
+    x, y, z, w = q_xyzw
+    return np.array([w, x, -y, -z])
+
+
+def quat_mj_to_ned(q_wxyz: np.ndarray) -> tuple[float, float, float, float]:
+    w, x, y, z = (float(v) for v in q_wxyz)
+    return (x, -y, -z, w)
+
+
+def allocation_matrix() -> np.ndarray:
+    """6×8: thrust of each thruster (N) → body wrench (Fx Fy Fz Mx My Mz) in FRD."""
+    a = np.zeros((6, len(THRUSTERS_FRD)))
+    for i, (p, d) in enumerate(THRUSTERS_FRD):
+        a[:3, i] = d
+        a[3:, i] = np.cross(p, d)
+    return a
+
+
+def mixer_matrix() -> np.ndarray:
+    """8×6 motor factors: the pseudo-inverse of the allocation, each axis scaled so a full command saturates
+    its strongest motor (as ArduSub's 6-DOF mixer does)."""
+    m = np.linalg.pinv(allocation_matrix())
+    return m / np.abs(m).max(axis=0, keepdims=True)
+
+
+MIXER = mixer_matrix()
+# Command axes (forward, lateral, vertical-down, roll, pitch, yaw) are the FRD wrench axes in order.
+
+
+def mix(command6: np.ndarray | tuple[float, ...]) -> np.ndarray:
+    """Normalised 6-axis command in [-1, 1] → eight motor outputs in [-1, 1], scaled down together on saturation."""
+    c = np.clip(np.asarray(command6, dtype=float), -1.0, 1.0)
+    u = MIXER @ c
+    peak = np.abs(u).max()
+    return u / peak if peak > 1.0 else u
+
+
+def vehicle_mjcf(pos_ned: tuple[float, float, float], yaw: float, fovy_deg: float = 50.0) -> tuple[str, str]:
+    """(worldbody XML of the vehicle, actuator XML)."""
+    p = ned_to_mj(pos_ned)
+    q = quat_ned_to_mj((0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
+    sites, acts = [], []
+    for i, (tp, td) in enumerate(THRUSTERS_FRD):
+        sp, sd = ned_to_mj(tp), ned_to_mj(td)
+        sites.append(f'<site name="rov_thr{i + 1}" pos="{sp[0]:g} {sp[1]:g} {sp[2]:g}" '
+                     f'zaxis="{sd[0]:g} {sd[1]:g} {sd[2]:g}" size="0.02"/>')
+        acts.append(f'<general name="thruster{i + 1}" site="rov_thr{i + 1}" gear="0 0 {THRUST_MAX_N:g} 0 0 0" '
+                    f'dyntype="filter" dynprm="{THRUSTER_TAU_S:g}" ctrllimited="true" ctrlrange="-1 1"/>')
+    cam, son = ned_to_mj(CAMERA_POS_FRD), ned_to_mj(SONAR_POS_FRD)
+    body = f"""
+    <body name="rov" pos="{p[0]:.4f} {p[1]:.4f} {p[2]:.4f}" quat="{q[0]:.6f} {q[1]:.6f} {q[2]:.6f} {q[3]:.6f}">
+      <freejoint name="rov_free"/>
+      <inertial pos="0 0 0" mass="{MASS_KG}" diaginertia="{INERTIA[0]} {INERTIA[1]} {INERTIA[2]}"/>
+      <geom name="rov_hull" type="box" size="{HULL_HALF[0]} {HULL_HALF[1]} {HULL_HALF[2]}" mass="0"
+            rgba="0.1 0.1 0.12 1" group="3" contype="1" conaffinity="1"/>
+      <camera name="rov_cam" pos="{cam[0]:g} {cam[1]:g} {cam[2]:g}" xyaxes="0 -1 0 0 0 1" fovy="{fovy_deg:.6f}"/>
+      <site name="rov_sonar" pos="{son[0]:g} {son[1]:g} {son[2]:g}" size="0.02"/>
+      {"".join(sites)}
+    </body>"""
+    return body, "".join(acts)
+
+
+class MuJoCoVehicle:
+    """The dynamic VehicleModel: owns the world's MjModel/MjData (built from the world's MJCF)."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData):
+        self.model, self.data = model, data
+        self.body = model.body("rov").id
+        jnt = model.joint("rov_free")
+        self.qadr, self.vadr = int(jnt.qposadr[0]), int(jnt.dofadr[0])
+        self.act = np.array([model.actuator(f"thruster{i + 1}").id for i in range(len(THRUSTERS_FRD))])
+        self.dt = float(model.opt.timestep)
+        self.motors = np.zeros(len(THRUSTERS_FRD))
+        model.dof_armature[self.vadr:self.vadr + 6] = (ADDED_MASS_XY, ADDED_MASS_XY, ADDED_MASS_Z, *[ADDED_INERTIA] * 3)
+
+    # --- the VehicleModel interface ------------------------------------------------------------
+    def reset(self, position_ned: tuple[float, float, float], yaw: float) -> None:
+        self.set_pose(position_ned, (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
+        self.data.qvel[self.vadr:self.vadr + 6] = 0.0
+        self.data.act[:] = 0.0
+        self.data.ctrl[:] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+
+    def step(self, dt_s: float, command6: tuple[float, ...] | np.ndarray) -> None:
+        """Advance the physics by dt_s (whole physics steps, at least one) with the command held."""
+        self.motors = mix(command6)
+        self.data.ctrl[self.act] = self.motors
+        for _ in range(max(1, round(dt_s / self.dt))):
+            self._apply_hydrodynamics()
+            mujoco.mj_step(self.model, self.data)
+
+    def state(self) -> ModelState:
+        d = self.data
+        pos = mj_to_ned(d.qpos[self.qadr:self.qadr + 3])
+        q = quat_mj_to_ned(d.qpos[self.qadr + 3:self.qadr + 7])
+        vel = mj_to_ned(d.qvel[self.vadr:self.vadr + 3])
+        rates = mj_to_ned(d.qvel[self.vadr + 3:self.vadr + 6])  # body FLU → FRD
+        return ModelState(tuple(pos), q, tuple(vel), tuple(rates))  # type: ignore[arg-type]
+
+    # --- helpers -------------------------------------------------------------------------------
+    def set_pose(self, position_ned: tuple[float, float, float], q_xyzw: tuple[float, float, float, float]) -> None:
+        self.data.qpos[self.qadr:self.qadr + 3] = ned_to_mj(position_ned)
+        self.data.qpos[self.qadr + 3:self.qadr + 7] = quat_ned_to_mj(q_xyzw)
+
+    def _apply_hydrodynamics(self) -> None:
+        d = self.data
+        rot = d.xmat[self.body].reshape(3, 3)  # body FLU → world NWU
+        v_body = rot.T @ d.qvel[self.vadr:self.vadr + 3]
+        w_body = d.qvel[self.vadr + 3:self.vadr + 6]
+        nu = np.concatenate([v_body, w_body])
+        tau = -(LIN_DAMP + QUAD_DAMP * np.abs(nu)) * nu  # diagonal: the same in FLU and FRD
+        weight = MASS_KG * GRAVITY
+        f_buoy = np.array([0.0, 0.0, weight * (1 + BUOYANCY_EXCESS)])
+        r_cob = rot @ np.array([0.0, 0.0, COB_ABOVE_COM_M])
+        d.xfrc_applied[self.body, :3] = rot @ tau[:3] + f_buoy
+        d.xfrc_applied[self.body, 3:] = rot @ tau[3:] + np.cross(r_cob, f_buoy)

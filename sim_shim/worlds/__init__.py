@@ -1,0 +1,45 @@
+"""Simulated worlds: procedural reefs (`TOPOLOGY-SEED`, topologies L S O K E) and the trial pool (`pool`).
+
+`make_world(world_id)` is deterministic: the same id always gives the same world.
+"""
+
+from __future__ import annotations
+
+import re
+
+from sim_shim.worlds.model import World
+from sim_shim.worlds.topology import TOPOLOGIES
+
+_ID_RE = re.compile(r"^(?P<topo>[A-Za-z]+)(?:-(?P<seed>\d{1,9}))?$")
+
+
+class WorldIdError(ValueError):
+    pass
+
+
+def parse_world_id(world_id: str) -> tuple[str, int]:
+    m = _ID_RE.match(world_id.strip())
+    if m is None:
+        raise WorldIdError(f"bad world id {world_id!r}: expected TOPOLOGY-SEED (e.g. L-3) with TOPOLOGY in "
+                           f"{', '.join(TOPOLOGIES)}, or pool")
+    topo, seed = m.group("topo"), m.group("seed")
+    if topo == "pool":
+        return "pool", int(seed or 0)
+    if topo not in TOPOLOGIES or seed is None:
+        raise WorldIdError(f"bad world id {world_id!r}: expected TOPOLOGY-SEED (e.g. L-3) with TOPOLOGY in "
+                           f"{', '.join(TOPOLOGIES)}, or pool")
+    return topo, int(seed)
+
+
+def make_world(world_id: str) -> World:
+    topo, seed = parse_world_id(world_id)
+    if topo == "pool":
+        from sim_shim.worlds.pool import make_pool
+
+        return make_pool(seed)
+    from sim_shim.worlds.reef import make_reef
+
+    return make_reef(topo, seed)
+
+
+__all__ = ["World", "WorldIdError", "make_world", "parse_world_id"]
