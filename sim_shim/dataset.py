@@ -1,0 +1,126 @@
+"""`aquabev sim dataset`: render training data for the perception model, in the format of docs/interfaces.md.
+
+For each world: three trajectories (lawn-mower, random waypoints, structure-following), each frame's RGB
+(JPEG), depth (.npy, metres along the optical axis, 0 where open water), segmentation (.png class ids), pose,
+and both label sets (.npz); then `manifest.json` with the grid, the camera, the splits by world and every file.
+Deterministic: the same command line gives the same dataset.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import zlib
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from aquabev.errors import UsageError
+
+DEFAULT_WORLDS = [f"{t}-{s}" for t in "LSOKE" for s in (1, 2)]
+# The paper's scheme over its ten environments s1..s10: train s1 s3 s4 s6 s7 s9, val s2 s8, test s5 s10.
+PAPER_SPLIT = {"train": [0, 2, 3, 5, 6, 8], "val": [1, 7], "test": [4, 9]}
+
+
+def splits_for(worlds: list[str]) -> dict[str, list[str]]:
+    if len(worlds) == 10:
+        return {k: [worlds[i] for i in v] for k, v in PAPER_SPLIT.items()}
+    k = len(worlds)
+    n_train = max(1, math.ceil(0.6 * k)) if k >= 3 else k
+    n_val = (k - n_train + 1) // 2
+    return {"train": worlds[:n_train], "val": worlds[n_train:n_train + n_val], "test": worlds[n_train + n_val:]}
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("dataset", help="render a BEV training dataset from simulated worlds",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", required=True, help="output folder (created; must be empty if it exists)")
+    p.add_argument("--worlds", default=",".join(DEFAULT_WORLDS), help="comma-separated world ids (default: %(default)s)")
+    p.add_argument("--frames-per-world", type=int, default=300, help="frames per world (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="trajectory and noise seed (default: %(default)s)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from sim_shim.worlds import WorldIdError, parse_world_id
+
+    worlds = [w.strip() for w in args.worlds.split(",") if w.strip()]
+    if not worlds:
+        raise UsageError("--worlds: no world ids given")
+    for w in worlds:
+        try:
+            parse_world_id(w)
+        except WorldIdError as e:
+            raise UsageError(f"--worlds: {e}") from None
+    if len(set(worlds)) != len(worlds):
+        raise UsageError("--worlds: a world id is listed twice")
+    if args.frames_per_world < 1:
+        raise UsageError(f"--frames-per-world: must be >= 1, found {args.frames_per_world}")
+    out = Path(args.out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise UsageError(f"--out: {out} exists and is not an empty folder")
+    manifest = generate(out, worlds, args.frames_per_world, args.seed, progress=not args.quiet)
+    print(f"{len(manifest['frames'])} frames from {len(worlds)} worlds in {out}")
+    return 0
+
+
+def generate(out: Path, worlds: list[str], frames_per_world: int, seed: int = 0, progress: bool = True) -> dict[str, Any]:
+    import cv2
+    from rich.progress import Progress
+
+    from bus.bev_grid import DEFAULT_GRID
+    from sim_shim import trajectories, truth
+    from sim_shim.config import SimConfig
+    from sim_shim.simulator import Simulator
+
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = SimConfig(seed=seed)
+    fx, fy, cx, cy = cfg.intrinsics()
+    frames: list[dict[str, Any]] = []
+    files: list[str] = []
+    with Progress(disable=not progress, transient=False) as bar:
+        task = bar.add_task("frames", total=len(worlds) * frames_per_world)
+        for wid in worlds:
+            sim = Simulator(SimConfig(world=wid, seed=seed))
+            labeler = truth.GeometryLabeler(sim.world, sim.model)
+            rng = np.random.default_rng([seed, zlib.crc32(wid.encode())])
+            per = [frames_per_world // 3 + (1 if k < frames_per_world % 3 else 0) for k in range(3)]
+            (out / wid).mkdir(exist_ok=True)
+            index = 0
+            for traj, (kind, count) in enumerate(zip(trajectories.KINDS, per, strict=True)):
+                for n, e, d, yaw in kind(sim.world, count, rng):
+                    sim.set_pose((n, e, d), yaw)
+                    stamp = int((index + 1) * 1e8)  # 10 Hz of simulated time
+                    sim.t_ns = stamp
+                    rgb, depth = sim.render_rgb()
+                    seg = sim.render_segmentation()
+                    pos, r = sim.camera_pose()
+                    lab_r = truth.labels_from_renders(depth, seg, fx, fy, cx, cy, pos, r)
+                    lab_g = labeler.labels(sim.data, pos, r, fx, fy, cfg.camera_width, cfg.camera_height)
+                    stem = f"{wid}/{index:06d}"
+                    names = {"rgb": f"{stem}.jpg", "depth": f"{stem}_depth.npy", "seg": f"{stem}_seg.png",
+                             "labels": f"{stem}_labels.npz"}
+                    cv2.imwrite(str(out / names["rgb"]), rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
+                    np.save(out / names["depth"], np.where(np.isfinite(depth), depth, 0).astype(np.float32))
+                    cv2.imwrite(str(out / names["seg"]), seg)
+                    np.savez_compressed(out / names["labels"], **lab_r, **{f"geom_{k}": v for k, v in lab_g.items()})
+                    st = sim.vehicle.state()
+                    frames.append({"world": wid, "traj": traj, "index": index, "stamp_ns": stamp, **names,
+                                   "pose": {"position": [float(x) for x in st.position], "yaw": float(yaw),
+                                            "orientation": [float(x) for x in st.orientation]}})
+                    files += list(names.values())
+                    index += 1
+                    bar.advance(task)
+            # poses dropped for clearance leave a world short of frames_per_world: settle the bar per world
+            bar.update(task, completed=(worlds.index(wid) + 1) * frames_per_world)
+            sim.close()
+    grid = asdict(DEFAULT_GRID)
+    manifest = {"version": 1, "grid": grid,
+                "camera": {"width": cfg.camera_width, "height": cfg.camera_height, "fx": fx, "fy": fy, "cx": cx, "cy": cy},
+                "splits": splits_for(worlds), "frames": frames, "files": sorted(files + ["manifest.json"])}
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    return manifest
