@@ -102,7 +102,8 @@ class Camera:
         self.gl.make_current()
         self.scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = int(segment)
         self.scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = int(segment)
-        mujoco.mjv_updateScene(self.model, data, self.opt, self.pert, self.mjcam, mujoco.mjtCatBit.mjCAT_ALL, self.scene)
+        mujoco.mjv_updateScene(self.model, data, self.opt, self.pert, self.mjcam, mujoco.mjtCatBit.mjCAT_ALL,
+                               self.scene)
         mujoco.mjr_render(self.viewport, self.scene, self.ctx)
         mujoco.mjr_readPixels(self._rgb, None if segment else self._depth, self.viewport, self.ctx)
 

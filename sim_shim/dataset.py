@@ -38,7 +38,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("dataset", help="render a BEV training dataset from simulated worlds",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", required=True, help="output folder (created; must be empty if it exists)")
-    p.add_argument("--worlds", default=",".join(DEFAULT_WORLDS), help="comma-separated world ids (default: %(default)s)")
+    p.add_argument("--worlds", default=",".join(DEFAULT_WORLDS),
+                   help="comma-separated world ids (default: %(default)s)")
     p.add_argument("--frames-per-world", type=int, default=300, help="frames per world (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="trajectory and noise seed (default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -68,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def generate(out: Path, worlds: list[str], frames_per_world: int, seed: int = 0, progress: bool = True) -> dict[str, Any]:
+def generate(out: Path, worlds: list[str], frames_per_world: int, seed: int = 0,
+             progress: bool = True) -> dict[str, Any]:
     import cv2
     from rich.progress import Progress
 
@@ -120,7 +122,8 @@ def generate(out: Path, worlds: list[str], frames_per_world: int, seed: int = 0,
             sim.close()
     grid = asdict(DEFAULT_GRID)
     manifest = {"version": 1, "grid": grid,
-                "camera": {"width": cfg.camera_width, "height": cfg.camera_height, "fx": fx, "fy": fy, "cx": cx, "cy": cy},
+                "camera": {"width": cfg.camera_width, "height": cfg.camera_height,
+                           "fx": fx, "fy": fy, "cx": cx, "cy": cy},
                 "splits": splits_for(worlds), "frames": frames, "files": sorted(files + ["manifest.json"])}
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
     return manifest

@@ -46,7 +46,8 @@ class Simulator:
         self.covered: set[int] = set()
         self.rng = np.random.default_rng(config.seed)
         self.water = cam_mod.WATER_TYPES[config.water_type].at_visibility(config.visibility_m)
-        self.camera = cam_mod.Camera(self.model, "rov_cam", config.camera_width, config.camera_height) if render else None
+        self.camera = (cam_mod.Camera(self.model, "rov_cam", config.camera_width, config.camera_height)
+                       if render else None)
         self.sonar = sonar_rays.SonarRayProvider(config.sonar_mode)
         self.cam_id = self.model.camera("rov_cam").id
         self.sonar_site = self.model.site("rov_sonar").id
@@ -65,10 +66,10 @@ class Simulator:
         for i in range(d.ncon):
             c = d.contact[i]
             g1, g2 = int(c.geom1), int(c.geom2)
-            if (g1 in self.hull and g2 in self.structure_geoms) or (g2 in self.hull and g1 in self.structure_geoms):
-                if c.dist <= 0.0:
-                    touching = True
-                    break
+            pair = (g1 in self.hull and g2 in self.structure_geoms) or (g2 in self.hull and g1 in self.structure_geoms)
+            if pair and c.dist <= 0.0:
+                touching = True
+                break
         if touching:
             if not self.in_contact and (self._last_contact_ns is None
                                         or self.t_ns - self._last_contact_ns > COLLISION_DEBOUNCE_S * 1e9):

@@ -94,7 +94,8 @@ class SonarRayProvider:
             self._latest = image
             self._ready.notify_all()
 
-    def next_image(self, stamp_ns: int | None = None, timeout_s: float = 1.0) -> tuple[np.ndarray, np.ndarray, float, float, float] | None:
+    def next_image(self, stamp_ns: int | None = None,
+                   timeout_s: float = 1.0) -> tuple[np.ndarray, np.ndarray, float, float, float] | None:
         """(ranges uint16 h×w, strengths uint8 h×w, scale_m, fov_h_rad, fov_v_rad) of the newest image; with
         stamp_ns, waits (up to timeout_s) until the simulator has cast one at or after that sim time."""
         with self._ready:

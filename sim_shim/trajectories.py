@@ -19,7 +19,8 @@ CLEARANCE_M = 0.45
 def _clear(world: World, n: float, e: float, d: float) -> bool:
     for s in world.structures:
         for p in s.parts:
-            if math.hypot(n - p.center[0], e - p.center[1]) < p.footprint_radius() + CLEARANCE_M and d > p.top_depth() - 0.5:
+            near = math.hypot(n - p.center[0], e - p.center[1]) < p.footprint_radius() + CLEARANCE_M
+            if near and d > p.top_depth() - 0.5:
                 return False
     return True
 

@@ -224,12 +224,18 @@ def _footprint(p, nn: np.ndarray, ee: np.ndarray) -> np.ndarray:  # type: ignore
     return np.hypot(dn, de) <= p.size[0]
 
 
+def _floats(v) -> tuple:  # type: ignore[no-untyped-def]
+    return tuple(float(x) for x in v)
+
+
 def sim_truth(stamp_ns: int, world: World, state, collisions: int, in_contact: bool,  # type: ignore[no-untyped-def]
               covered: set[int]) -> messages.SimTruth:
     return messages.SimTruth(
-        stamp_ns=stamp_ns, world_id=world.id, position=tuple(state.position), orientation=tuple(state.orientation),
-        velocity=tuple(state.velocity), collisions=collisions, in_contact=in_contact,
-        targets=[messages.TargetTruth(id=t.id, position=t.position, radius_m=t.radius_m, covered=t.id in covered)
+        stamp_ns=stamp_ns, world_id=world.id, position=_floats(state.position),
+        orientation=_floats(state.orientation), velocity=_floats(state.velocity), collisions=collisions,
+        in_contact=in_contact,
+        targets=[messages.TargetTruth(id=t.id, position=_floats(t.position), radius_m=float(t.radius_m),
+                                      covered=t.id in covered)
                  for t in world.targets],
     )
 

@@ -12,8 +12,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sim_shim.mj import mujoco
 import numpy as np
+
+from sim_shim.mj import mujoco
 
 MASS_KG = 13.5
 INERTIA = (0.26, 0.23, 0.37)

@@ -15,7 +15,8 @@ PX_PER_M = 40
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("world", help="describe a simulated world: JSON, MJCF and a top-view picture", description=__doc__)
+    p = sub.add_parser("world", help="describe a simulated world: JSON, MJCF and a top-view picture",
+                       description=__doc__)
     p.add_argument("world", metavar="ID", help="world id: TOPOLOGY-SEED (L, S, O, K, E; e.g. L-3) or pool")
     p.add_argument("--out", required=True, help="output folder (created)")
     p.set_defaults(func=run)

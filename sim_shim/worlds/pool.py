@@ -35,7 +35,8 @@ def make_pool(seed: int = 0) -> World:
             r, a = RADIUS_M * 0.6 * math.sqrt(rng.random()), rng.uniform(0, 2 * math.pi)
             bn, be = r * math.cos(a), r * math.sin(a)
             if math.hypot(bn + 1.3, be) > 0.8 and all(
-                math.hypot(bn - s.parts[0].center[0], be - s.parts[0].center[1]) > 0.6 for s in structures[WALL_SEGMENTS:]
+                math.hypot(bn - s.parts[0].center[0], be - s.parts[0].center[1]) > 0.6
+                for s in structures[WALL_SEGMENTS:]
             ):
                 break
         radius = float(rng.uniform(0.12, 0.18))
@@ -46,7 +47,8 @@ def make_pool(seed: int = 0) -> World:
     while len(targets) < 6:
         r, a = RADIUS_M * 0.8 * math.sqrt(rng.random()), rng.uniform(0, 2 * math.pi)
         tn, te = r * math.cos(a), r * math.sin(a)
-        if all(math.hypot(tn - t.position[0], te - t.position[1]) > 0.5 for t in targets) and math.hypot(tn + 1.3, te) > 0.5:
+        apart = all(math.hypot(tn - t.position[0], te - t.position[1]) > 0.5 for t in targets)
+        if apart and math.hypot(tn + 1.3, te) > 0.5:
             cup = Part("cylinder", (tn, te, DEPTH_M - 0.05), (0.04, 0.05), 0.0, (0.95, 0.95, 0.95, 1.0), "cup")
             targets.append(Target(len(targets), "cup", (tn, te), 0.04, [cup]))
     b = RADIUS_M - 0.4

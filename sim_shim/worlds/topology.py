@@ -26,7 +26,8 @@ def unit_polylines(topology: str) -> list[list[tuple[float, float]]]:
     raise ValueError(f"unknown topology {topology!r}: expected one of {', '.join(TOPOLOGIES)}")
 
 
-def place(lines: list[list[tuple[float, float]]], size_m: float, origin_n: float, rot: float) -> list[list[tuple[float, float]]]:
+def place(lines: list[list[tuple[float, float]]], size_m: float, origin_n: float,
+          rot: float) -> list[list[tuple[float, float]]]:
     """Unit polylines → world (north, east): scaled to size_m, rotated by rot about the square's centre,
     the square's south edge centred on (origin_n, 0)."""
     c, s = math.cos(rot), math.sin(rot)
