@@ -72,6 +72,7 @@ class Camera:
         self.cam_id = model.camera(camera).id
         self.gl = mujoco.GLContext(width, height)
         self.gl.make_current()
+        self._closed = False
         self.scene = mujoco.MjvScene(model, maxgeom=max(1000, 2 * model.ngeom))
         self.ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self.ctx)
@@ -135,8 +136,16 @@ class Camera:
         return depth * self.ray_scale
 
     def close(self) -> None:
+        """Free the GL resources in this camera's own context (another camera's context may be current)."""
+        if getattr(self, "_closed", True):
+            return
+        self._closed = True
         try:
+            self.gl.make_current()
             self.ctx.free()
             self.gl.free()
         except Exception:
             pass
+
+    def __del__(self) -> None:
+        self.close()

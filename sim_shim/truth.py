@@ -7,10 +7,11 @@ A cell is *observed* when a visible surface point (seabed, structure or target) 
 - From the renders: every depth pixel is lifted to 3-D with the intrinsics and the camera pose, classified by
   the segmentation render; each pixel also covers the surface between it and its same-class neighbours
   (its footprint), sampled at quarter steps, so far cells are not missed between pixel rows.
-- From the geometry: for every cell, aim points on the analytic seabed (2×2 per cell) and up each structure's
-  column are tested by MuJoCo ray casting (mj_multiRay) from the camera: a seabed point is visible if nothing
-  is hit before it; a column point if the first hit is a structure inside the cell; points outside the camera
-  frustum are not seen. Classes come from the hit geom, never from the renders.
+- From the geometry: aim points on the analytic top surface of every cell (2×2 per cell: seabed, target tops,
+  structure tops) and points every 4 cm on each structure's surface are tested by MuJoCo ray casting
+  (mj_multiRay) from the camera. A top-surface aim is seen if the first hit lies in its cell; a structure
+  surface point if the ray reaches it and meets the surface less edge-on than GRAZING_COS; points outside the
+  camera frustum are not seen. Classes come from the hit geom, never from the renders.
 """
 
 from __future__ import annotations
@@ -25,8 +26,11 @@ from sim_shim.mj import mujoco
 from sim_shim.vehicle_mujoco import mj_to_ned, ned_to_mj
 from sim_shim.worlds.mjcf import SEG_SEABED, SEG_STRUCTURE, SEG_TARGET, seg_class_of_name
 from sim_shim.worlds.model import World
+from sim_shim.worlds.surface import world_points
 
-COLUMN_STEP_M = 0.08
+SURFACE_SPACING_M = 0.04  # structure surface sampling for the geometry labels
+SURFACE_TOL_M = 0.01
+GRAZING_COS = 0.2  # a surface seen this edge-on covers no pixel: not seen (silhouette slivers)
 
 
 def camera_pose(model: mujoco.MjModel, data: mujoco.MjData, cam_id: int) -> tuple[np.ndarray, np.ndarray]:
@@ -101,13 +105,10 @@ class GeometryLabeler:
         self.world, self.model, self.grid, self.sub = world, model, grid, sub
         self.geom_class = np.array([seg_class_of_name(model.geom(i).name) for i in range(model.ngeom)], np.int64)
         self.rov_body = model.body("rov").id
-        # structure columns: (north, east, bottom depth, top depth, radius) of every part
-        cols = []
-        for s in world.structures:
-            for p in s.parts:
-                cols.append((p.center[0], p.center[1], p.center[2] + 10.0, p.top_depth(), p.footprint_radius()))
-        self.parts = np.array(cols) if cols else np.zeros((0, 5))
+        # structure surfaces, sampled once: (N, 3) NED points
         self.all_parts = [p for s in world.structures for p in s.parts] + [p for t in world.targets for p in t.parts]
+        pts = [world_points(p, SURFACE_SPACING_M) for s in world.structures for p in s.parts]
+        self.struct_pts = np.concatenate(pts) if pts else np.zeros((0, 3))
         self.group = np.array([1, 1, 1, 0, 1, 1], np.uint8)  # group 3 is the vehicle
 
     def labels(self, data: mujoco.MjData, cam_pos: np.ndarray, r_opt: np.ndarray, fx: float, fy: float,
@@ -126,14 +127,11 @@ class GeometryLabeler:
             d = np.minimum(d, p.top_at(n, e))
         aims = [np.stack([n, e, d], axis=-1)]
         kinds = [np.zeros(len(n), np.int8)]  # 0 surface aim, 1 structure column aim
-        for pn, pe, _bottom, top, rad in self.parts:
-            inside = np.hypot(n - pn, e - pe) <= rad + g.cell_m
-            if not inside.any():
-                continue
-            base = self.world.seabed.depth_at(n[inside], e[inside])
-            for h in np.arange(COLUMN_STEP_M / 2, base.max() - top + COLUMN_STEP_M, COLUMN_STEP_M):
-                aims.append(np.stack([n[inside], e[inside], base - h], axis=-1))
-                kinds.append(np.ones(int(inside.sum()), np.int8))
+        sx, sy = frames.world_to_bev(self.struct_pts[:, 0], self.struct_pts[:, 1], float(cam_pos[0]),
+                                     float(cam_pos[1]), yaw)
+        near = (sx > -g.cell_m) & (sx < g.x_max_m + g.cell_m) & (np.abs(sy) < g.y_half_m + g.cell_m)
+        aims.append(self.struct_pts[near])
+        kinds.append(np.ones(int(near.sum()), np.int8))
         aim = np.concatenate(aims)
         kind = np.concatenate(kinds)
         rel = aim - cam_pos
@@ -150,9 +148,11 @@ class GeometryLabeler:
         nray = len(vec)
         geomid = np.full(nray, -1, np.int32)
         dist = np.full(nray, -1.0)
+        normal = np.zeros(3 * nray)
         if nray:
             mujoco.mj_multiRay(self.model, data, ned_to_mj(cam_pos), np.ascontiguousarray(vec.ravel()), self.group, 1,
-                               self.rov_body, geomid, dist, None, nray, 60.0)
+                               self.rov_body, geomid, dist, normal, nray, 60.0)
+        facing = np.abs(np.einsum("ij,ij->i", normal.reshape(-1, 3), vec)) >= GRAZING_COS
         hit = geomid >= 0
         cls = np.where(hit, self.geom_class[np.clip(geomid, 0, None)], 0)
         hitp = cam_pos + rel / dist_aim[:, None] * np.where(hit, dist, 0)[:, None]
@@ -160,8 +160,11 @@ class GeometryLabeler:
         ax, ay = frames.world_to_bev(aim[:, 0], aim[:, 1], float(cam_pos[0]), float(cam_pos[1]), yaw)
         hr, hc, hok = g.cell_of(hx, hy)
         ar, ac, aok = g.cell_of(ax, ay)
-        # seen: the first hit lies in the aimed cell (a column aim must meet a structure there)
-        vis = hit & (cls > 0) & hok & aok & (hr == ar) & (hc == ac) & ((kind == 0) | (cls == SEG_STRUCTURE))
+        # a top-surface aim is seen when the first hit lies in the aimed cell; a structure surface point when the
+        # ray reaches it (nothing nearer than it by more than the tolerance)
+        top_vis = (kind == 0) & hit & (cls > 0) & hok & aok & (hr == ar) & (hc == ac)
+        surf_vis = (kind == 1) & hit & (cls == SEG_STRUCTURE) & (dist >= dist_aim - SURFACE_TOL_M) & facing
+        vis = top_vis | surf_vis
         sx, sy = ax[vis], ay[vis]
         vc = cls[vis]
         return {

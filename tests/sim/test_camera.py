@@ -58,3 +58,16 @@ def test_render_fov_matches_bev_grid() -> None:
         assert abs(sim.camera.fx - cfg.intrinsics()[0]) < 1e-3  # type: ignore[union-attr]
     finally:
         sim.close()
+
+
+def test_two_simulators_in_one_process_render_independently() -> None:
+    """Freeing one camera's GL context must not break another's (contexts are made current before freeing)."""
+    a = Simulator(SimConfig(world="L-1"))
+    seg_a = a.render_segmentation()
+    b = Simulator(SimConfig(world="L-1"))
+    del a  # garbage-collected while b's context is current
+    try:
+        seg_b = b.render_segmentation()
+        assert np.array_equal(seg_a, seg_b) and (seg_b == 1).any()
+    finally:
+        b.close()
