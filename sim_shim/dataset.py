@@ -109,7 +109,8 @@ def generate(out: Path, worlds: list[str], frames_per_world: int, seed: int = 0,
                     cv2.imwrite(str(out / names["rgb"]), rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
                     np.save(out / names["depth"], np.where(np.isfinite(depth), depth, 0).astype(np.float32))
                     cv2.imwrite(str(out / names["seg"]), seg)
-                    np.savez_compressed(out / names["labels"], **lab_r, **{f"geom_{k}": v for k, v in lab_g.items()})
+                    arrays = {**lab_r, **{f"geom_{k}": v for k, v in lab_g.items()}}
+                    np.savez_compressed(out / names["labels"], **arrays)  # type: ignore[arg-type]
                     st = sim.vehicle.state()
                     frames.append({"world": wid, "traj": traj, "index": index, "stamp_ns": stamp, **names,
                                    "pose": {"position": [float(x) for x in st.position], "yaw": float(yaw),

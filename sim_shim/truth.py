@@ -30,6 +30,7 @@ from sim_shim.worlds.surface import world_points
 
 SURFACE_SPACING_M = 0.04  # structure surface sampling for the geometry labels
 SURFACE_TOL_M = 0.01
+TARGET_SUB = 4  # top-surface samples per cell side near targets (2 elsewhere)
 GRAZING_COS = 0.2  # a surface seen this edge-on covers no pixel: not seen (silhouette slivers)
 
 
@@ -111,17 +112,38 @@ class GeometryLabeler:
         self.struct_pts = np.concatenate(pts) if pts else np.zeros((0, 3))
         self.group = np.array([1, 1, 1, 0, 1, 1], np.uint8)  # group 3 is the vehicle
 
-    def labels(self, data: mujoco.MjData, cam_pos: np.ndarray, r_opt: np.ndarray, fx: float, fy: float,
-               width: int, height: int) -> dict[str, np.ndarray]:
+    def target_zone(self, n: np.ndarray, e: np.ndarray) -> np.ndarray:
+        """Samples whose cell may overlap a target cluster (decided per cell centre)."""
         g = self.grid
-        yaw = _yaw_of(r_opt)
-        k = self.sub
+        cn = (np.floor(n / g.cell_m) + 0.5) * g.cell_m  # not grid-aligned, only a generous neighbourhood test
+        ce = (np.floor(e / g.cell_m) + 0.5) * g.cell_m
+        zone = np.zeros(n.shape, bool)
+        for t in self.world.targets:
+            zone |= np.hypot(cn - t.position[0], ce - t.position[1]) <= t.radius_m + 2 * g.cell_m
+        return zone
+
+    def _cell_samples(self, cam_pos: np.ndarray, yaw: float, k: int, keep) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
+        """World (n, e) of k×k samples per grid cell; with keep, only the samples keep(n, e) selects."""
+        g = self.grid
         off = (np.arange(k) + 0.5) / k * g.cell_m
         xs = (np.arange(g.rows)[:, None] * g.cell_m + off[None, :]).ravel()
         ys = (-g.y_half_m + np.arange(g.cols)[:, None] * g.cell_m + off[None, :]).ravel()
         bx, by = np.meshgrid(xs, ys, indexing="ij")
-        bx, by = bx.ravel(), by.ravel()
-        n, e = frames.bev_to_world(bx, by, float(cam_pos[0]), float(cam_pos[1]), yaw)
+        n, e = frames.bev_to_world(bx.ravel(), by.ravel(), float(cam_pos[0]), float(cam_pos[1]), yaw)
+        if keep is not None:
+            m = keep(n, e)
+            n, e = n[m], e[m]
+        return n, e
+
+    def labels(self, data: mujoco.MjData, cam_pos: np.ndarray, r_opt: np.ndarray, fx: float, fy: float,
+               width: int, height: int) -> dict[str, np.ndarray]:
+        g = self.grid
+        yaw = _yaw_of(r_opt)
+        n, e = self._cell_samples(cam_pos, yaw, self.sub, None)
+        if self.world.targets:  # finer near targets: their labels are by majority of the cell's surface
+            n2, e2 = self._cell_samples(cam_pos, yaw, TARGET_SUB, self.target_zone)
+            coarse = ~self.target_zone(n, e)
+            n, e = np.concatenate([n[coarse], n2]), np.concatenate([e[coarse], e2])
         d = self.world.seabed.depth_at(n, e)
         for p in self.all_parts:  # the analytic top surface: seabed, targets and structures, the highest
             d = np.minimum(d, p.top_at(n, e))

@@ -13,10 +13,11 @@ from sim_shim.worlds.model import Part, World
 SEG_WATER, SEG_SEABED, SEG_STRUCTURE, SEG_TARGET = 0, 1, 2, 3
 EXTENT_M = 10.0  # MuJoCo's znear/zfar are fractions of the model extent: near 0.05 m, far 60 m
 ZNEAR_M, ZFAR_M = 0.05, 60.0
+TILE_CELLS = 8
 
 
 def seg_class_of_name(name: str) -> int:
-    if name == "seabed":
+    if name.startswith("seabed"):
         return SEG_SEABED
     if name.startswith("struct"):
         return SEG_STRUCTURE
@@ -45,15 +46,28 @@ def _seabed_xml(world: World) -> tuple[str, str]:
         d = float(sb.depth.max())
         return "", (f'<geom name="seabed" type="box" pos="{cn:g} {-ce:g} {-d - 0.05:g}" size="{rn:g} {re_:g} 0.05" '
                     f'material="mat_seabed"/>')
-    # Rows of our grid (east ascending) go in as MuJoCo hfield rows unchanged, columns along x (north):
-    # the orientation is checked against mj_ray in tests/sim/test_worlds.py.
-    h = -sb.depth
-    lo, hi = float(h.min()), float(h.max())
-    elev = max(hi - lo, 1e-3)
-    data = (h - lo) / elev
-    asset = (f'<hfield name="seabed_hf" nrow="{data.shape[0]}" ncol="{data.shape[1]}" '
-             f'size="{rn:g} {re_:g} {elev:.5g} 0.5" elevation="{" ".join(f"{v:.5f}" for v in data.ravel())}"/>')
-    geom = f'<geom name="seabed" type="hfield" hfield="seabed_hf" pos="{cn:g} {-ce:g} {lo:.5g}" material="mat_seabed"/>'
+    # Tiles of TILE_CELLS × TILE_CELLS cells sharing their edge samples: a ray through a height field tests
+    # the cells under its bounding box, so small tiles keep long rays (sonar) cheap. Rows of our grid (east
+    # ascending) go in as MuJoCo hfield rows unchanged, columns along x (north): the orientation is checked
+    # against mj_ray in tests/sim/test_worlds.py.
+    h_all = -sb.depth
+    rows, cols = h_all.shape
+    assets, geoms = [], []
+    for i0 in range(0, rows - 1, TILE_CELLS):
+        for j0 in range(0, cols - 1, TILE_CELLS):
+            h = h_all[i0:i0 + TILE_CELLS + 1, j0:j0 + TILE_CELLS + 1]
+            lo, hi = float(h.min()), float(h.max())
+            elev = max(hi - lo, 1e-3)
+            data = (h - lo) / elev
+            name = f"seabed_{i0 // TILE_CELLS}_{j0 // TILE_CELLS}"
+            tn0, te0 = sb.n0 + j0 * sb.cell_m, sb.e0 + i0 * sb.cell_m
+            rx, ry = (h.shape[1] - 1) * sb.cell_m / 2, (h.shape[0] - 1) * sb.cell_m / 2
+            values = " ".join(f"{v:.5f}" for v in data.ravel())
+            assets.append(f'<hfield name="{name}" nrow="{h.shape[0]}" ncol="{h.shape[1]}" '
+                          f'size="{rx:g} {ry:g} {elev:.5g} 0.5" elevation="{values}"/>')
+            geoms.append(f'<geom name="{name}" type="hfield" hfield="{name}" '
+                         f'pos="{tn0 + rx:g} {-(te0 + ry):g} {lo:.5g}" material="mat_seabed"/>')
+    asset, geom = "".join(assets), "".join(geoms)
     return asset, geom
 
 
@@ -76,9 +90,9 @@ def world_mjcf(world: World, fovy_deg: float = 50.0, offscreen: tuple[int, int] 
     tex = {"rock": "tex_rock", "coral": "tex_coral", "bed": "tex_bed", "wall": "tex_tile"}
     mats = []
     for (kind, rgba), name in materials.items():
-        t = tex.get(kind)
+        tx = tex.get(kind)
         mats.append(f'<material name="{name}" rgba="{_fmt(rgba)}" specular="0.1" shininess="0.1"'
-                    + (f' texture="{t}" texrepeat="2 2"' if t else "") + "/>")
+                    + (f' texture="{tx}" texrepeat="2 2"' if tx else "") + "/>")
     n, e, d, yaw = world.start
     rov_body, rov_act = vehicle_mjcf((n, e, d), yaw, fovy_deg)
     size_n, size_e = sb.n1 - sb.n0, sb.e1 - sb.e0

@@ -13,6 +13,7 @@ from sim_shim.worlds.model import Part, Seabed, Structure, Target, World
 
 BASE_DEPTH_M = 4.0
 START_ALTITUDE_M = 1.5
+SEABED_CELL_M = 0.5  # height-field spacing: ray casts over the field cost grow with its cell count
 ROCK_COLOURS = [(0.42, 0.38, 0.33), (0.35, 0.33, 0.30), (0.50, 0.45, 0.38), (0.30, 0.32, 0.30)]
 CORAL_COLOURS = [(0.85, 0.45, 0.40), (0.90, 0.60, 0.30), (0.65, 0.35, 0.60), (0.80, 0.75, 0.45), (0.45, 0.65, 0.55)]
 
@@ -76,7 +77,7 @@ def make_reef(topology: str, seed: int) -> World:
     margin = 4.0
     n0, n1 = min(-2.0, pts[:, 0].min() - margin), pts[:, 0].max() + margin
     e0, e1 = pts[:, 1].min() - margin, pts[:, 1].max() + margin
-    seabed = _seabed(rng, math.floor(n0), math.ceil(n1), math.floor(e0), math.ceil(e1), 0.25)
+    seabed = _seabed(rng, math.floor(n0), math.ceil(n1), math.floor(e0), math.ceil(e1), SEABED_CELL_M)
 
     structures: list[Structure] = []
     for line in paths:

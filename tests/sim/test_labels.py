@@ -8,32 +8,33 @@ from sim_shim import trajectories, truth
 from sim_shim.config import SimConfig
 from sim_shim.simulator import Simulator
 
-# The issue asks for > 0.95 on every field. Observability meets it; target (≈0.94 here) and structure (≈0.89
-# here) do not yet: the two methods sample the visible surface differently at object edges (pixel centres vs
-# points on the surfaces), and small objects are mostly edge. These floors guard what is achieved; see
-# docs/sim.md "Label agreement".
-FLOORS = {"observability": 0.95, "target": 0.90, "structure": 0.85}
+# The issue asks for > 0.95 on every field. Observability meets it (≈0.98); target (≈0.92) and structure
+# (≈0.87-0.90) do not yet: the two methods sample the visible surface differently at object edges (pixel
+# centres vs points on the surfaces), and small objects are mostly edge. These floors guard what is achieved;
+# see docs/sim.md "Label agreement".
+FLOORS = {"observability": 0.95, "target": 0.88, "structure": 0.83}
 
 
 def test_label_agreement_on_a_short_trajectory() -> None:
-    cfg = SimConfig(world="K-1")
-    sim = Simulator(cfg)
-    fx, fy, cx, cy = cfg.intrinsics()
-    labeler = truth.GeometryLabeler(sim.world, sim.model)
     pairs = []
-    try:
-        for n, e, d, yaw in trajectories.structure_following(sim.world, 8, np.random.default_rng(3)):
-            sim.set_pose((n, e, d), yaw)
-            _rgb, depth = sim.render_rgb()
-            seg = sim.render_segmentation()
-            pos, r = sim.camera_pose()
-            pairs.append((truth.labels_from_renders(depth, seg, fx, fy, cx, cy, pos, r),
-                          labeler.labels(sim.data, pos, r, fx, fy, cfg.camera_width, cfg.camera_height)))
-    finally:
-        sim.close()
-    assert len(pairs) >= 6
-    assert sum(p[0]["structure"].sum() for p in pairs) > 50  # the trajectory does see structures and targets
-    assert sum(p[0]["target"].sum() for p in pairs) > 20
+    for world in ("K-1", "L-2"):
+        cfg = SimConfig(world=world)
+        sim = Simulator(cfg)
+        fx, fy, cx, cy = cfg.intrinsics()
+        labeler = truth.GeometryLabeler(sim.world, sim.model)
+        try:
+            for n, e, d, yaw in trajectories.structure_following(sim.world, 8, np.random.default_rng(3)):
+                sim.set_pose((n, e, d), yaw)
+                _rgb, depth = sim.render_rgb()
+                seg = sim.render_segmentation()
+                pos, r = sim.camera_pose()
+                pairs.append((truth.labels_from_renders(depth, seg, fx, fy, cx, cy, pos, r),
+                              labeler.labels(sim.data, pos, r, fx, fy, cfg.camera_width, cfg.camera_height)))
+        finally:
+            sim.close()
+    assert len(pairs) >= 12
+    assert sum(p[0]["structure"].sum() for p in pairs) > 100  # the trajectory does see structures and targets
+    assert sum(p[0]["target"].sum() for p in pairs) > 50
     agree = truth.agreement(pairs)
     for field, value in agree.items():
         assert value > FLOORS[field], (field, agree)

@@ -55,7 +55,7 @@ def test_mjcf_seabed_matches_description() -> None:
         e = rng.uniform(w.seabed.e0 + 0.5, w.seabed.e1 - 0.5)
         gid = np.zeros(1, np.int32)
         dist = mujoco.mj_ray(m, d, np.array([n, -e, 0.0]), np.array([0, 0, -1.0]), None, 1, m.body("rov").id, gid)
-        if m.geom(gid[0]).name == "seabed":
+        if m.geom(gid[0]).name.startswith("seabed"):
             errs.append(dist - float(w.seabed.depth_at(n, e)))
     assert len(errs) > 100
     assert np.abs(errs).max() < 0.03

@@ -1,0 +1,145 @@
+"""Simulator benchmark: render time per frame (RGB+depth; segmentation), image formation and JPEG, physics
+steps per second, sonar rays per second, and the real-time factor with the camera at 10 Hz and the sonar at
+5 Hz — of the simulator core alone and of the service (`python -m sim_shim --speed 0`) over a real router.
+
+    PYTHONPATH=. .venv/bin/python bench/sim_bench.py [--world L-1] [--seconds 10]
+
+Results are written down in docs/sim.md (not run by CI)."""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+import numpy as np  # noqa: E402
+
+from sim_shim.config import SimConfig  # noqa: E402
+from sim_shim.service import jpeg  # noqa: E402
+from sim_shim.simulator import Simulator  # noqa: E402
+
+
+def timed(fn, n: int) -> float:  # type: ignore[no-untyped-def]
+    ts = []
+    for _ in range(n):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return statistics.median(ts)
+
+
+def core(world: str, seconds: float) -> None:
+    cfg = SimConfig(world=world)
+    sim = Simulator(cfg)
+    n, e, d, yaw = sim.world.start
+    sim.set_pose((n + 1.0, e, d), yaw)
+    cam = sim.camera
+    assert cam is not None
+    rgb, depth = cam.render(sim.data)
+    print(f"world {world}, camera {cfg.camera_width}x{cfg.camera_height}, physics dt {cfg.physics_dt_s * 1e3:g} ms")
+    print(f"render RGB+depth     {1e3 * timed(lambda: cam.render(sim.data), 30):7.1f} ms/frame")
+    print(f"render segmentation  {1e3 * timed(lambda: cam.render_segmentation(sim.data), 30):7.1f} ms/frame")
+    from sim_shim.camera import form_image
+
+    rng_m = cam.range_of(depth)
+    print(f"image formation      {1e3 * timed(lambda: form_image(rgb, rng_m, sim.water), 30):7.1f} ms/frame")
+    print(f"JPEG encode          {1e3 * timed(lambda: jpeg(rgb, cfg.jpeg_quality), 30):7.1f} ms/frame")
+    t = timed(lambda: sim.cast_sonar(), 10)
+    print(f"sonar 256x64 cast    {1e3 * t:7.1f} ms/image = {256 * 64 / t:,.0f} rays/s")
+    sim.command = np.array([0.5, 0.1, 0.0, 0.0, 0.0, 0.1])
+    steps = 2000
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        sim.vehicle.step(cfg.physics_dt_s, sim.command)
+    dt = time.perf_counter() - t0
+    print(f"physics              {steps / dt:,.0f} steps/s ({steps * cfg.physics_dt_s / dt:.1f}x real time alone)")
+    # the service's tick, without the bus: physics at 100 Hz ticks, camera 10 Hz (render, formation, JPEG,
+    # coverage), sonar 5 Hz, truth 10 Hz (encoded)
+    from bus import codec
+
+    sim.set_pose((n + 1.0, e, d), yaw)
+    ticks = int(seconds * cfg.clock_rate_hz)
+    t0 = time.perf_counter()
+    for k in range(ticks):
+        sim.step(1.0 / cfg.clock_rate_hz)
+        if k % 10 == 0:
+            img, _ = sim.render_rgb()
+            jpeg(img, cfg.jpeg_quality)
+            sim.update_coverage()
+            codec.encode("sim/truth", sim.truth())
+        if k % 20 == 0:
+            sim.cast_sonar()
+    dt = time.perf_counter() - t0
+    print(f"core real-time factor {seconds / dt:5.2f}x (camera 10 Hz, sonar 5 Hz, {seconds:g} s simulated)")
+    sim.close()
+
+
+def service(world: str, seconds: float) -> None:
+    from bus.config import BusConfig
+    from bus.session import Bus
+    from tests.conftest import child_env, free_port
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    router = subprocess.Popen([sys.executable, "-m", "bus.router"], cwd=REPO, env=child_env(ep),
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    assert router.stdout is not None
+    router.stdout.readline()
+    bus = Bus.open(BusConfig(router=ep))
+    stamps: list[tuple[int, float]] = []
+    frames = [0]
+    lock = threading.Lock()
+
+    def on_clock(_t: str, m, _r: int) -> None:  # type: ignore[no-untyped-def]
+        with lock:
+            stamps.append((m.stamp_ns, time.monotonic()))
+
+    def on_image(_t: str, _m, _r: int) -> None:  # type: ignore[no-untyped-def]
+        frames[0] += 1
+
+    bus.subscribe("sim/clock", on_clock)
+    bus.subscribe("camera/image", on_image)
+    proc = subprocess.Popen([sys.executable, "-m", "sim_shim", "--world", world, "--speed", "0"], cwd=REPO,
+                            env=child_env(ep), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        while True:
+            time.sleep(0.5)
+            with lock:
+                if len(stamps) > 50:
+                    break
+        with lock:
+            s0, w0 = stamps[-1]
+        f0 = frames[0]
+        time.sleep(seconds)
+        with lock:
+            s1, w1 = stamps[-1]
+        rtf = (s1 - s0) / 1e9 / (w1 - w0)
+        print(f"service real-time factor {rtf:5.2f}x over {w1 - w0:.1f} s wall; "
+              f"camera/image {(frames[0] - f0) / (w1 - w0):.1f} frames/s wall")
+    finally:
+        proc.terminate()
+        proc.wait(30)
+        bus.close()
+        router.terminate()
+        router.wait(10)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--world", default="L-1")
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--no-service", action="store_true")
+    a = ap.parse_args()
+    core(a.world, a.seconds)
+    if not a.no_service:
+        service(a.world, a.seconds)
+
+
+if __name__ == "__main__":
+    main()
