@@ -113,7 +113,7 @@ def generate(out: Path, worlds: list[str], frames_per_world: int, seed: int = 0,
                     np.savez_compressed(out / names["labels"], **arrays)  # type: ignore[arg-type]
                     st = sim.vehicle.state()
                     frames.append({"world": wid, "traj": traj, "index": index, "stamp_ns": stamp, **names,
-                                   "pose": {"position": [float(x) for x in st.position], "yaw": float(yaw),
+                                   "pose": {"position": [float(x) for x in st.position_ned], "yaw": float(yaw),
                                             "orientation": [float(x) for x in st.orientation]}})
                     files += list(names.values())
                     index += 1

@@ -2,8 +2,8 @@
 40° × 40° (high), ranges quantised to the sonar's scale, with range noise, weak-echo and random dropouts.
 
 Pixel conventions follow the sonar (docs/protocols/sonar3d15.md §5): column 0 is the leftmost yaw, row 0 the
-lowest pitch, angles edge to edge; 0 means no data. `SonarRayProvider.next_image(stamp_ns)` is what the
-Sonar 3D-15 emulator (sim_shim/sonar3d15/) reads: the newest image cast at or before the simulator's time.
+lowest pitch, angles edge to edge; 0 means no data. `SonarRayProvider.next_image(stamp_ns, settings)` is what the
+Sonar 3D-15 emulator (sim_shim/sonar3d15/provider.py's RangeImageProvider protocol) reads: the newest image.
 """
 
 from __future__ import annotations
@@ -80,8 +80,25 @@ def cast(model: mujoco.MjModel, data: mujoco.MjData, origin_ned: np.ndarray, r_s
                       math.radians(mode.fov_h_deg), math.radians(mode.fov_v_deg), mode.name)
 
 
+try:  # the emulator's frame type (sim_shim/sonar3d15/provider.py), once that branch is merged
+    from sim_shim.sonar3d15.provider import SonarFrame  # type: ignore[import-not-found]
+except ImportError:
+
+    @dataclass(frozen=True)
+    class SonarFrame:  # type: ignore[no-redef]
+        """Field-compatible with sim_shim/sonar3d15/provider.py's SonarFrame."""
+
+        ranges: np.ndarray
+        strengths: np.ndarray | None
+        scale_m: float = SCALE_M
+        fov_h_deg: float = 90.0
+        fov_v_deg: float = 40.0
+
+
 class SonarRayProvider:
-    """Holds the newest cast image; the simulator calls `update`, the emulator `next_image` (any thread)."""
+    """Holds the newest cast image. The simulator casts at its sonar rate (`update`); the Sonar 3D-15
+    emulator reads with `next_image(stamp_ns, settings)`, from any thread. A mode the driver configured over
+    HTTP (settings.mode) is used from the next cast on; ranges beyond settings.range_max_m become no-data."""
 
     def __init__(self, mode: str = "low-frequency"):
         self.mode = MODES[mode]
@@ -94,17 +111,30 @@ class SonarRayProvider:
             self._latest = image
             self._ready.notify_all()
 
-    def next_image(self, stamp_ns: int | None = None,
-                   timeout_s: float = 1.0) -> tuple[np.ndarray, np.ndarray, float, float, float] | None:
-        """(ranges uint16 h×w, strengths uint8 h×w, scale_m, fov_h_rad, fov_v_rad) of the newest image; with
-        stamp_ns, waits (up to timeout_s) until the simulator has cast one at or after that sim time."""
+    def next_image(self, stamp_ns: int | None = None, settings: object | None = None,
+                   timeout_s: float = 0.0) -> SonarFrame | None:
+        """The newest image (waiting up to timeout_s for one cast at or after stamp_ns), or None before the
+        first cast."""
+        mode = getattr(settings, "mode", None)
+        if mode in MODES and MODES[mode] is not self.mode:
+            self.mode = MODES[mode]
         with self._ready:
-            self._ready.wait_for(
-                lambda: self._latest is not None and (stamp_ns is None or self._latest.stamp_ns >= stamp_ns), timeout_s)
+            if timeout_s > 0:
+                self._ready.wait_for(lambda: self._latest is not None
+                                     and (stamp_ns is None or self._latest.stamp_ns >= stamp_ns), timeout_s)
             img = self._latest
-        if img is None:  # after a timeout the newest image, even if older, is still the best answer
+        if img is None:
             return None
-        return img.ranges, img.strengths, img.scale_m, img.fov_h_rad, img.fov_v_rad
+        ranges = img.ranges
+        rmin, rmax = getattr(settings, "range_min_m", None), getattr(settings, "range_max_m", None)
+        if rmin is not None and rmax is not None:
+            r = ranges.astype(np.float64) * img.scale_m
+            keep = (r >= rmin) & (r <= rmax)
+            ranges = np.where(keep, ranges, 0).astype(np.uint16)
+            strengths = np.where(keep, img.strengths, 0).astype(np.uint8)
+        else:
+            strengths = img.strengths
+        return SonarFrame(ranges, strengths, img.scale_m, math.degrees(img.fov_h_rad), math.degrees(img.fov_v_rad))
 
     def latest(self) -> SonarImage | None:
         with self._lock:

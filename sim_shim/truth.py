@@ -256,8 +256,8 @@ def _floats(v) -> tuple:  # type: ignore[no-untyped-def]
 def sim_truth(stamp_ns: int, world: World, state, collisions: int, in_contact: bool,  # type: ignore[no-untyped-def]
               covered: set[int]) -> messages.SimTruth:
     return messages.SimTruth(
-        stamp_ns=stamp_ns, world_id=world.id, position=_floats(state.position),
-        orientation=_floats(state.orientation), velocity=_floats(state.velocity), collisions=collisions,
+        stamp_ns=stamp_ns, world_id=world.id, position=_floats(state.position_ned),
+        orientation=_floats(state.orientation), velocity=_floats(state.velocity_ned), collisions=collisions,
         in_contact=in_contact,
         targets=[messages.TargetTruth(id=t.id, position=_floats(t.position), radius_m=float(t.radius_m),
                                       covered=t.id in covered)

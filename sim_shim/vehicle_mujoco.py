@@ -44,14 +44,22 @@ THRUSTERS_FRD: list[tuple[tuple[float, float, float], tuple[float, float, float]
 ]
 
 
-@dataclass
-class ModelState:
-    """Compatible with sim_shim/vehicle_model.py's ModelState (defined here until that module is merged)."""
+try:  # the contract's own ModelState (sim_shim/vehicle_model.py), once the vehicle branch is merged
+    from sim_shim.vehicle_model import ModelState  # type: ignore[import-not-found]
+except ImportError:
 
-    position: tuple[float, float, float]  # NED, m
-    orientation: tuple[float, float, float, float]  # x, y, z, w: body FRD in NED
-    velocity: tuple[float, float, float]  # NED, m/s
-    body_rates: tuple[float, float, float]  # FRD, rad/s
+    @dataclass
+    class ModelState:  # type: ignore[no-redef]
+        """Field-compatible with sim_shim/vehicle_model.py's ModelState."""
+
+        position_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m
+        orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)  # x, y, z, w: body FRD in NED
+        velocity_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m/s
+        body_rates: tuple[float, float, float] = (0.0, 0.0, 0.0)  # FRD, rad/s
+
+
+def _f3(v: np.ndarray) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
 
 
 def ned_to_mj(p: np.ndarray | tuple[float, ...]) -> np.ndarray:
@@ -161,7 +169,7 @@ class MuJoCoVehicle:
         q = quat_mj_to_ned(d.qpos[self.qadr + 3:self.qadr + 7])
         vel = mj_to_ned(d.qvel[self.vadr:self.vadr + 3])
         rates = mj_to_ned(d.qvel[self.vadr + 3:self.vadr + 6])  # body FLU → FRD
-        return ModelState(tuple(pos), q, tuple(vel), tuple(rates))  # type: ignore[arg-type]
+        return ModelState(position_ned=_f3(pos), orientation=q, velocity_ned=_f3(vel), body_rates=_f3(rates))
 
     # --- helpers -------------------------------------------------------------------------------
     def set_pose(self, position_ned: tuple[float, float, float], q_xyzw: tuple[float, float, float, float]) -> None:

@@ -26,21 +26,13 @@ def test_forward_command_moves_forward_and_holds_near_neutral() -> None:
     for _ in range(100):
         sim.step(0.02)
     st = sim.vehicle.state()
-    assert abs(st.position[2] - d0) < 0.2  # near-neutral buoyancy: drifts only slowly
+    assert abs(st.position_ned[2] - d0) < 0.2  # near-neutral buoyancy: drifts only slowly
     sim.command = np.array([0.6, 0, 0, 0, 0, 0])
     for _ in range(150):
         sim.step(0.02)
     st = sim.vehicle.state()
-    assert st.position[0] > -1.0 + 1.0 and abs(st.position[1] - (e0 - 4.0)) < 0.3
-    assert 0.3 < st.velocity[0] < 3.0
-
-
-def _drive_at(sim: Simulator, target: tuple[float, float], seconds: float) -> None:
-    for _ in range(int(seconds / 0.02)):
-        st = sim.vehicle.state()
-        yaw = np.arctan2(target[1] - st.position[1], target[0] - st.position[0])
-        sim.vehicle.reset(st.position, float(yaw)) if _ == 0 else None
-        sim.step(0.02)
+    assert st.position_ned[0] > -1.0 + 1.0 and abs(st.position_ned[1] - (e0 - 4.0)) < 0.3
+    assert 0.3 < st.velocity_ned[0] < 3.0
 
 
 def test_driving_into_a_structure_is_a_collision() -> None:
@@ -66,3 +58,31 @@ def test_open_water_has_no_collision() -> None:
         sim.step(0.02)
     truth = sim.truth()
     assert truth.collisions == 0 and not truth.in_contact
+
+
+def test_sonar_provider_serves_the_emulator_protocol() -> None:
+    """next_image(stamp_ns, settings) → a SonarFrame-like image: 64×256 uint16 counts, mode and range honoured."""
+    from dataclasses import dataclass
+
+    from sim_shim.sonar_rays import SCALE_M
+
+    @dataclass(frozen=True)
+    class Settings:  # the fields of sim_shim/sonar3d15/provider.py's AcousticSettings that matter here
+        mode: str = "low-frequency"
+        range_min_m: float = 0.2
+        range_max_m: float = 15.0
+
+    sim = Simulator(SimConfig(world="pool"), render=False)
+    assert sim.sonar.next_image(0, Settings()) is None  # nothing cast yet
+    sim.cast_sonar()
+    f = sim.sonar.next_image(sim.t_ns, Settings())
+    assert f is not None and f.ranges.shape == (64, 256) and f.ranges.dtype == np.uint16
+    assert f.scale_m == SCALE_M and f.fov_h_deg == 90.0 and f.fov_v_deg == 40.0
+    r = f.ranges[f.ranges > 0] * f.scale_m
+    assert 0.3 * f.ranges.size < r.size  # the pool's floor and wall answer most beams
+    assert r.max() < 5.0  # a 3.7 m pool
+    near = sim.sonar.next_image(sim.t_ns, Settings(range_max_m=1.5))
+    assert near is not None and (near.ranges[near.ranges > 0] * near.scale_m).max() <= 1.5
+    sim.sonar.next_image(sim.t_ns, Settings(mode="high-frequency"))
+    hf = sim.cast_sonar()
+    assert abs(hf.fov_h_rad - np.radians(40.0)) < 1e-9
