@@ -48,3 +48,32 @@ def test_service_bad_world_exits_2() -> None:
     r = subprocess.run([sys.executable, "-m", "sim_shim", "--world", "nowhere-x"], cwd=REPO, env=child_env(),
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "world id" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_command_source_drives_the_vehicle(profile, bus_client) -> None:  # type: ignore[no-untyped-def]
+    """The embedding hook of the ArduSub emulator: a command source sets the 6-axis command every tick."""
+    import msgspec
+
+    from sim_shim.config import SimConfig
+    from sim_shim.service import SimService
+
+    prof = msgspec.structs.replace(profile, sim=SimConfig(world="pool", speed=0.0, camera_rate_hz=2.0))
+    calls: list[int] = []
+
+    def forward(t_ns: int, _sim) -> np.ndarray:  # type: ignore[no-untyped-def]
+        calls.append(t_ns)
+        return np.array([0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
+
+    svc = SimService(bus=bus_client(), config=prof, command_source=forward, start_ns=10**18)
+    try:
+        svc.on_start()
+        n0 = svc.sim.vehicle.state().position_ned[0]
+        for _ in range(150):
+            svc.tick()
+        st = svc.sim.vehicle.state()
+        assert len(calls) == 150 and calls == sorted(calls)
+        assert svc.sim.t_ns == 10**18 + 150 * 10_000_000  # sim time advanced by exactly 150 ticks of 10 ms
+        assert st.position_ned[0] > n0 + 0.3 and svc.frames == 3
+    finally:
+        svc.on_stop()
+        svc.close()
