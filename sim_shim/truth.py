@@ -56,15 +56,6 @@ def _mark(grid: BevGrid, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return out
 
 
-def _majority(grid: BevGrid, x: np.ndarray, y: np.ndarray, is_cls: np.ndarray) -> np.ndarray:
-    """Cells where at least half of the visible samples are of the class."""
-    row, col, ok = grid.cell_of(x, y)
-    flat = row[ok] * grid.cols + col[ok]
-    tot = np.bincount(flat, minlength=grid.rows * grid.cols)
-    hit = np.bincount(flat, weights=is_cls[ok].astype(float), minlength=grid.rows * grid.cols)
-    return ((tot > 0) & (hit * 2 >= tot)).reshape(grid.shape).astype(np.uint8)
-
-
 def labels_from_renders(depth: np.ndarray, seg: np.ndarray, fx: float, fy: float, cx: float, cy: float,
                         cam_pos: np.ndarray, r_opt: np.ndarray, grid: BevGrid = DEFAULT_GRID) -> dict[str, np.ndarray]:
     h, w = depth.shape
@@ -94,7 +85,7 @@ def labels_from_renders(depth: np.ndarray, seg: np.ndarray, fx: float, fy: float
     x, y = frames.world_to_bev(p[:, 0], p[:, 1], float(cam_pos[0]), float(cam_pos[1]), yaw)
     return {
         "structure": _mark(grid, x[c == SEG_STRUCTURE], y[c == SEG_STRUCTURE]),
-        "target": _majority(grid, x, y, c == SEG_TARGET),
+        "target": _mark(grid, x[c == SEG_TARGET], y[c == SEG_TARGET]),
         "observability": _mark(grid, x, y),
     }
 
@@ -140,7 +131,7 @@ class GeometryLabeler:
         g = self.grid
         yaw = _yaw_of(r_opt)
         n, e = self._cell_samples(cam_pos, yaw, self.sub, None)
-        if self.world.targets:  # finer near targets: their labels are by majority of the cell's surface
+        if self.world.targets:  # finer near targets: small flat patches whose edges cut through cells
             n2, e2 = self._cell_samples(cam_pos, yaw, TARGET_SUB, self.target_zone)
             coarse = ~self.target_zone(n, e)
             n, e = np.concatenate([n[coarse], n2]), np.concatenate([e[coarse], e2])
@@ -191,7 +182,7 @@ class GeometryLabeler:
         vc = cls[vis]
         return {
             "structure": _mark(g, sx[vc == SEG_STRUCTURE], sy[vc == SEG_STRUCTURE]),
-            "target": _majority(g, sx, sy, vc == SEG_TARGET),
+            "target": _mark(g, sx[vc == SEG_TARGET], sy[vc == SEG_TARGET]),
             "observability": _mark(g, sx, sy),
         }
 

@@ -13,7 +13,8 @@ from sim_shim.worlds.model import Part, Seabed, Structure, Target, World
 
 BASE_DEPTH_M = 4.0
 START_ALTITUDE_M = 1.5
-SEABED_CELL_M = 0.5  # height-field spacing: ray casts over the field cost grow with its cell count
+SEABED_CELL_M = 0.5
+SEABED_APRON_M = 9.0  # height-field spacing: ray casts over the field cost grow with its cell count
 ROCK_COLOURS = [(0.42, 0.38, 0.33), (0.35, 0.33, 0.30), (0.50, 0.45, 0.38), (0.30, 0.32, 0.30)]
 CORAL_COLOURS = [(0.85, 0.45, 0.40), (0.90, 0.60, 0.30), (0.65, 0.35, 0.60), (0.80, 0.75, 0.45), (0.45, 0.65, 0.55)]
 
@@ -74,10 +75,13 @@ def make_reef(topology: str, seed: int) -> World:
     rot = float(rng.uniform(-0.25, 0.25))
     paths = topo.place(topo.unit_polylines(topology), size, origin_n, rot)
     pts = np.array([p for line in paths for p in line])
-    margin = 4.0
+    margin = 3.0  # the vehicle's area around the reef
     n0, n1 = min(-2.0, pts[:, 0].min() - margin), pts[:, 0].max() + margin
     e0, e1 = pts[:, 1].min() - margin, pts[:, 1].max() + margin
-    seabed = _seabed(rng, math.floor(n0), math.ceil(n1), math.floor(e0), math.ceil(e1), SEABED_CELL_M)
+    bounds = (n0, n1, e0, e1)
+    # the seabed reaches well past the bounds, so a camera at the edge never looks over the world's rim
+    seabed = _seabed(rng, math.floor(n0 - SEABED_APRON_M), math.ceil(n1 + SEABED_APRON_M),
+                     math.floor(e0 - SEABED_APRON_M), math.ceil(e1 + SEABED_APRON_M), SEABED_CELL_M)
 
     structures: list[Structure] = []
     for line in paths:
@@ -105,6 +109,5 @@ def make_reef(topology: str, seed: int) -> World:
             targets.append(_bed(rng, len(targets), tn, te, r, seabed))
 
     start_depth = float(seabed.depth_at(0.0, 0.0)) - START_ALTITUDE_M
-    bounds = (seabed.n0 + 1.0, seabed.n1 - 1.0, seabed.e0 + 1.0, seabed.e1 - 1.0)
     return World(id=f"{topology}-{seed}", kind="reef", topology=topology, seed=seed, bounds=bounds, seabed=seabed,
                  structures=structures, targets=targets, paths=paths, start=(0.0, 0.0, start_depth, 0.0))
