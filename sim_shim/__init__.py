@@ -1,0 +1,1 @@
+"""Stand-ins for hardware: emulators, simulator, replay. Never imported by a component."""

@@ -1,0 +1,368 @@
+"""The ArduSub emulator: autopilot 1/1 over real MAVLink endpoints, moving a `VehicleModel`.
+
+Embeddable: construct `ArduSubEmulator(connections, model)` and call `step(now_ns)` from your own loop
+(the caller owns the clock; simulated time works). `sim_shim.ardusub.runner` runs it in real time.
+Behaviour follows ArduSub 4.1/4.5 as in docs/protocols/ardusub-mavlink.md §14: heartbeat fields,
+mode requirements and refusals, COMMAND_ACK semantics (SET_MODE acked as 11), GUIDED targets with
+ArduSub's frame and type-mask rules, GCS-sysid gating, GCS and pilot-input failsafes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from sim_shim.ardusub import modes as M
+from sim_shim.ardusub import params as P
+from sim_shim.ardusub import telemetry
+from sim_shim.ardusub.controllers import Controller, GuidedTarget
+from sim_shim.ardusub.endpoint import Endpoint
+from sim_shim.ardusub.faults import FaultConfig, FaultInjector
+from sim_shim.ardusub.streams import Streams
+from sim_shim.vehicle_model import KinematicModel, VehicleModel
+from vehicle import connection as _connection  # noqa: F401  (sets MAVLINK20 before pymavlink loads)
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402,I001
+
+ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+CMD_ARM, CMD_SET_MODE, CMD_INTERVAL, CMD_REQUEST_MSG = 400, 176, 511, 512
+FORCE_MAGIC = 21196
+POS_MASK, VEL_MASK, ACC_MASK, YAW_IGNORE, YAW_RATE_IGNORE = 0x7, 0x38, 0x1C0, 1024, 2048
+SEV_CRITICAL, SEV_WARNING, SEV_INFO = 2, 4, 6
+ORIGIN_LAT, ORIGIN_LON = 473977420, 85455940  # an arbitrary EKF origin (1e-7 deg)
+
+
+@dataclass
+class EmulatorConfig:
+    position_source: bool = True  # a DVL/UGPS-like source makes position_ok() true (GUIDED allowed)
+    pilot_failsafe: bool = True  # False mimics SITL, where the pilot-input failsafe is compiled out
+    depth_sensor: bool = True
+    start_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    start_yaw: float = 0.0
+    water_temp_c: float = 12.5
+    battery_v: float = 16.2
+    params: dict[str, float] = field(default_factory=dict)
+    faults: FaultConfig = field(default_factory=FaultConfig)
+
+
+class ArduSubEmulator:
+    def __init__(self, connections: list[str], model: VehicleModel | None = None,
+                 config: EmulatorConfig | None = None):
+        self.cfg = config or EmulatorConfig()
+        self.model: VehicleModel = model if model is not None else KinematicModel()
+        self.model.reset(self.cfg.start_position, self.cfg.start_yaw)
+        self.params: dict[str, float] = {**P.DEFAULTS, **self.cfg.params}
+        self.faults = FaultInjector(self.cfg.faults)
+        self.endpoints = [Endpoint(c, self.faults) for c in connections]
+        self.mav = mavlink.MAVLink(self, srcSystem=1, srcComponent=1)
+        self.mav.robust_parsing = True
+        ids = {cls.msgname: mid for mid, cls in mavlink.mavlink_map.items()}
+        self.streams = Streams(self.params, ids)
+        self.ctrl = Controller()
+        self.boot_ns: int | None = None
+        self.now_ns = 0
+        self._last_ns: int | None = None
+        self.armed = False
+        self.mode = M.MANUAL
+        self.depth_sensor_ok = self.cfg.depth_sensor
+        self.leak = False
+        self.ever_armed = False
+        self.gcs_seen = False
+        self.last_gcs_s = -1e9
+        self.last_pilot_s = -1e9
+        self.pilot = (0.0, 0.0, 0.0, 0.0)  # forward, lateral, vertical(down+), yaw; normalised
+        self.fs_pilot = False
+        self.fs_gcs = False
+        self._gcs_text_s = -1e9
+        self.command6 = (0.0,) * 6
+        self.next_hb_s = 0.0
+        self.statustexts: list[str] = []  # everything sent, for tests and logs
+        self.rx_counts: dict[str, int] = {}
+        self._sending_ack = False
+
+    # --- the file interface pymavlink's MAVLink.send() writes to ---------------------------------
+    def write(self, buf: bytes) -> None:
+        t = self.t_s
+        for ep in self.endpoints:
+            ep.send(t, bytes(buf), is_ack=self._sending_ack)
+
+    def send(self, msg: Any) -> None:
+        self.mav.send(msg)
+
+    # --- time ----------------------------------------------------------------------------------
+    @property
+    def t_s(self) -> float:
+        return 0.0 if self.boot_ns is None else (self.now_ns - self.boot_ns) / 1e9
+
+    @property
+    def time_boot_ms(self) -> int:
+        return int(self.t_s * 1000) % 2**32
+
+    def param(self, name: str) -> float:
+        return float(self.params.get(name, 0.0))
+
+    # --- state used by telemetry --------------------------------------------------------------
+    def position_ok(self) -> bool:
+        return self.cfg.position_source
+
+    def measured_depth(self) -> float:
+        return float(self.model.state().position_ned[2]) if self.depth_sensor_ok else 0.0
+
+    def throttle_pct(self) -> float:
+        return 50.0 + 50.0 * -self.command6[2]
+
+    def latlon(self) -> tuple[int, int]:
+        n, e, _ = self.model.state().position_ned
+        lat = ORIGIN_LAT + int(n / 111320.0 * 1e7)
+        lon = ORIGIN_LON + int(e / (111320.0 * math.cos(math.radians(ORIGIN_LAT / 1e7))) * 1e7)
+        return lat, lon
+
+    @property
+    def mode_name(self) -> str:
+        return M.MODES.get(self.mode, (f"Mode({self.mode})",))[0]
+
+    def system_status(self) -> int:
+        if self.fs_pilot or self.fs_gcs or self.leak:
+            return 5
+        return 4 if self.armed else 3
+
+    # --- the loop --------------------------------------------------------------------------------
+    def step(self, now_ns: int) -> None:
+        """Handle input, run failsafes and the mode controller, move the model, send due telemetry."""
+        if self.boot_ns is None:
+            self.boot_ns = now_ns
+        self.now_ns = now_ns
+        t = self.t_s
+        for ep in self.endpoints:
+            ep.flush_delayed(t)
+            for msg in ep.receive(t):
+                self.handle(msg)
+        dt = 0.0 if self._last_ns is None else (now_ns - self._last_ns) / 1e9
+        self._last_ns = now_ns
+        self._failsafes(t)
+        self.ctrl.expire(t)
+        self.command6 = self.ctrl.command(self, t) if self.armed else (0.0,) * 6
+        if dt > 0:
+            self.model.step(min(dt, 0.2), self.command6)  # type: ignore[arg-type]
+        if t >= self.next_hb_s:
+            self.next_hb_s = t + 1.0
+            self.send(self.mav.heartbeat_encode(12, 3, M.base_mode(self.mode, self.armed), self.mode,
+                                                self.system_status(), 3))
+        for name in self.streams.due(t):
+            for m in telemetry.build(self, name):
+                self.send(m)
+
+    def close(self) -> None:
+        for ep in self.endpoints:
+            ep.close()
+
+    # --- failsafes -------------------------------------------------------------------------------
+    def _failsafes(self, t: float) -> None:
+        if self.cfg.pilot_failsafe and self.param("FS_PILOT_INPUT") > 0:
+            if t - self.last_pilot_s > self.param("FS_PILOT_TIMEOUT"):
+                if not self.fs_pilot:
+                    self.fs_pilot = True
+                    self.pilot = (0.0, 0.0, 0.0, 0.0)
+                    if self.last_pilot_s > -1e8:  # not the boot state: a real loss
+                        self.text(SEV_CRITICAL, "Lost manual control")
+                        if self.param("FS_PILOT_INPUT") == 2 and self.armed:
+                            self.disarm("pilot input failsafe")
+        if self.param("FS_GCS_ENABLE") > 0 and self.gcs_seen and self.armed:
+            if t - self.last_gcs_s > self.param("FS_GCS_TIMEOUT"):
+                if t - self._gcs_text_s >= 30.0:
+                    self._gcs_text_s = t
+                    self.text(SEV_CRITICAL, f"MYGCS: {int(self.param('SYSID_MYGCS'))}, heartbeat lost")
+                if not self.fs_gcs:
+                    self.fs_gcs = True
+                    action = int(self.param("FS_GCS_ENABLE"))
+                    if action == 2:
+                        self.disarm("GCS failsafe")
+                    elif action == 3 and not self.set_mode(M.ALT_HOLD)[0]:
+                        self.disarm("GCS failsafe")
+                    elif action == 4 and not self.set_mode(M.SURFACE)[0]:
+                        self.disarm("GCS failsafe")
+
+    def text(self, severity: int, s: str) -> None:
+        self.statustexts.append(s)
+        self.send(self.mav.statustext_encode(severity, s.encode()[:50], 0, 0))
+
+    # --- arming and modes ------------------------------------------------------------------------
+    def arm(self) -> None:
+        if not self.armed:
+            self.armed = True
+            if not self.ever_armed and self.position_ok():
+                self.send(self.mav.gps_global_origin_encode(ORIGIN_LAT, ORIGIN_LON, 0, self.now_ns // 1000))
+                self.send(self.mav.home_position_encode(ORIGIN_LAT, ORIGIN_LON, 0, 0, 0, 0, [1, 0, 0, 0],
+                                                        0, 0, 0, self.now_ns // 1000))
+            self.ever_armed = True
+            self.ctrl.on_mode(self, self.mode)
+
+    def disarm(self, reason: str = "") -> None:
+        if self.armed:
+            self.armed = False
+            if reason:
+                self.text(SEV_WARNING, f"Disarmed: {reason}")
+
+    def set_mode(self, mode: int) -> tuple[bool, str]:
+        if mode not in M.MODES:
+            return False, f"Flight mode change failed Mode({mode})"
+        name, needs_pos, needs_depth, _, needs_rng = M.MODES[mode]
+        if needs_pos and not self.position_ok():
+            return False, f"Mode change failed: {name} requires position"
+        if needs_depth and not self.depth_sensor_ok:
+            return False, f"Mode change failed: {name} need alt estimate"
+        if needs_rng:
+            return False, f"Flight mode change failed {name}"  # no rangefinder on the emulator
+        self.mode = mode
+        self.ctrl.on_mode(self, mode)
+        return True, ""
+
+    # --- incoming ------------------------------------------------------------------------------
+    def _ack(self, msg: Any, command: int, result: int) -> None:
+        self._sending_ack = True
+        try:
+            self.send(self.mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        finally:
+            self._sending_ack = False
+
+    def _for_me(self, msg: Any) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        return ts in (0, 1) and tc in (0, 1)
+
+    def _is_gcs(self, msg: Any) -> bool:
+        return bool(msg.get_srcSystem() == int(self.param("SYSID_MYGCS")))
+
+    def handle(self, msg: Any) -> None:
+        typ = msg.get_type()
+        self.rx_counts[typ] = self.rx_counts.get(typ, 0) + 1
+        t = self.t_s
+        if typ == "HEARTBEAT":
+            if self._is_gcs(msg):
+                self.gcs_seen, self.last_gcs_s = True, t
+                self.fs_gcs = False
+        elif typ == "MANUAL_CONTROL":
+            if self._is_gcs(msg) and msg.target == 1:  # anything else is dropped silently, as ArduSub does
+                g = self.param("JS_GAIN_DEFAULT")
+                self.pilot = (msg.x / 1000.0 * g, msg.y / 1000.0 * g, -(msg.z - 500) / 500.0 * g, msg.r / 1000.0 * g)
+                self.last_pilot_s = self.last_gcs_s = t
+                self.gcs_seen, self.fs_pilot, self.fs_gcs = True, False, False
+        elif typ == "RC_CHANNELS_OVERRIDE":
+            if self._is_gcs(msg) and self._for_me(msg):
+                def ch(v: int, old: float) -> float:
+                    return old if v in (0, 65535) else max(-1.0, min(1.0, (v - 1500) / 400.0))
+                f, lat, th, yaw = self.pilot
+                self.pilot = (ch(msg.chan5_raw, f), ch(msg.chan6_raw, lat), -ch(msg.chan3_raw, -th), ch(msg.chan4_raw, yaw))
+                self.last_pilot_s = t
+                self.fs_pilot = False
+        elif typ in ("COMMAND_LONG", "COMMAND_INT"):
+            if self._for_me(msg):
+                self._command(msg)
+        elif typ == "SET_MODE":
+            if msg.target_system == 1:
+                if not msg.base_mode & 1:
+                    self._ack(msg, 11, UNSUPPORTED)
+                    return
+                ok, why = self.set_mode(int(msg.custom_mode))
+                if not ok:
+                    self.text(SEV_WARNING, why)
+                self._ack(msg, 11, ACCEPTED if ok else FAILED)  # ArduSub acks SET_MODE with the message id
+        elif typ == "SET_POSITION_TARGET_LOCAL_NED":
+            if self._for_me(msg):
+                self._position_target(msg, t)
+        elif typ == "REQUEST_DATA_STREAM":
+            if self._for_me(msg):
+                self.streams.request_stream(msg.req_stream_id, msg.req_message_rate, bool(msg.start_stop))
+        elif typ == "PARAM_REQUEST_LIST":
+            if self._for_me(msg):
+                self.text(SEV_INFO, "ArduSub V4.1.1 (aquabev emulator)")
+                self.text(SEV_INFO, "Frame: VECTORED_6DOF")
+                for i, (k, v) in enumerate(self.params.items()):
+                    self._param_value(k, v, i)
+        elif typ == "PARAM_REQUEST_READ":
+            if self._for_me(msg):
+                names = list(self.params)
+                pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+                name = names[msg.param_index] if 0 <= msg.param_index < len(names) else pid.rstrip("\x00")
+                if name in self.params:
+                    self._param_value(name, self.params[name], names.index(name))
+        elif typ == "PARAM_SET":
+            if self._for_me(msg):
+                pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+                name = pid.rstrip("\x00")
+                if name in self.params:
+                    self.params[name] = float(msg.param_value)
+                    self._param_value(name, self.params[name], list(self.params).index(name))
+
+    def _param_value(self, name: str, value: float, index: int) -> None:
+        self.send(self.mav.param_value_encode(name.encode(), float(value), P.MAV_PARAM_TYPE_REAL32,
+                                              len(self.params), index))
+
+    def _command(self, msg: Any) -> None:
+        cmd = int(msg.command)
+        p1, p2 = float(msg.param1), float(msg.param2)
+        if cmd == CMD_ARM:
+            if p1 == 1.0:
+                self.arm()
+            elif p1 == 0.0:
+                self.disarm()
+            else:
+                self._ack(msg, cmd, DENIED)
+                return
+            self._ack(msg, cmd, ACCEPTED)
+        elif cmd == CMD_SET_MODE:
+            if not int(p1) & 1:
+                self._ack(msg, cmd, UNSUPPORTED)
+                return
+            ok, why = self.set_mode(int(p2))
+            if not ok:
+                self.text(SEV_WARNING, why)
+            self._ack(msg, cmd, ACCEPTED if ok else FAILED)
+        elif cmd == CMD_INTERVAL:
+            ok = self.streams.set_interval(int(p1), p2)
+            self._ack(msg, cmd, ACCEPTED if ok else FAILED)
+        elif cmd == CMD_REQUEST_MSG:
+            if int(p1) == 148:
+                self._ack(msg, cmd, ACCEPTED)
+                self.send(self.mav.autopilot_version_encode(
+                    31207 | 8192, 0x04010180, 0, 0, 0, b"aquabev\x00", b"\x00" * 8, b"\x00" * 8, 0, 0, 1, b"\x00" * 18))
+            elif int(p1) == 0 or (int(p1) in self.streams.names and self.streams.names[int(p1)] in telemetry_names()):
+                self._ack(msg, cmd, ACCEPTED)
+                for m in telemetry.build(self, self.streams.names.get(int(p1), "HEARTBEAT")):
+                    self.send(m)
+            else:
+                self._ack(msg, cmd, FAILED)
+        else:
+            self._ack(msg, cmd, UNSUPPORTED)
+
+    def _position_target(self, msg: Any, t: float) -> None:
+        if self.mode != M.GUIDED:
+            return  # ArduSub drops these outside GUIDED, with no ACK and no text
+        mask = int(msg.type_mask)
+        use_pos, use_vel, use_acc = not mask & POS_MASK, not mask & VEL_MASK, not mask & ACC_MASK
+        if use_acc or not (use_pos or use_vel):
+            return  # only pos, vel, or pos+vel with acceleration ignored are accepted
+        frame = int(msg.coordinate_frame)
+        if frame not in (1, 7, 8, 9, 12):
+            return
+        st = self.model.state()
+        yaw_now = telemetry.euler_from_quat(st.orientation)[2]
+        pos = (float(msg.x), float(msg.y), float(msg.z))
+        vel = (float(msg.vx), float(msg.vy), float(msg.vz))
+        if frame in (8, 9, 12):  # body frames rotate x/y (and velocity) by yaw only
+            c, s = math.cos(yaw_now), math.sin(yaw_now)
+            pos = (c * pos[0] - s * pos[1], s * pos[0] + c * pos[1], pos[2])
+            vel = (c * vel[0] - s * vel[1], s * vel[0] + c * vel[1], vel[2])
+        if frame != 1:
+            n, e, d = st.position_ned
+            pos = (n + pos[0], e + pos[1], d + pos[2])
+        yaw = None if mask & YAW_IGNORE else float(msg.yaw) + (yaw_now if frame == 9 else 0.0)
+        yaw_rate = None if mask & YAW_RATE_IGNORE else float(msg.yaw_rate)
+        self.ctrl.guided = GuidedTarget(pos if use_pos else None, vel if use_vel else None, yaw, yaw_rate, t)
+
+
+def telemetry_names() -> set[str]:
+    from sim_shim.ardusub.streams import GROUP_OF
+
+    return set(GROUP_OF)

@@ -1,0 +1,116 @@
+"""The emulator's mode controllers: pilot sticks, depth hold, position hold, GUIDED targets, SURFACE.
+
+Each produces the normalised 6-axis command (forward, lateral, vertical down+, roll, pitch, yaw) that
+ArduSub's motor mixer takes. Gains are plain P(+velocity feedback) loops, good enough to move a model.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from bus.frames import euler_from_quat, wrap_angle
+from sim_shim.ardusub import modes as M
+
+if TYPE_CHECKING:
+    from sim_shim.ardusub.autopilot import ArduSubEmulator
+
+GUIDED_VEL_TIMEOUT_S = 3.0  # GUIDED_VEL_TIMEOUT_MS in mode_guided.cpp
+FULL_SPEED = (1.0, 0.8, 0.8)  # m/s at command 1.0 (forward, lateral, vertical), as assumed by the gains
+FULL_YAW_RATE = 1.0
+KP_POS, KP_VEL, KP_YAW = 0.8, 0.5, 1.5
+
+
+@dataclass
+class GuidedTarget:
+    position: tuple[float, float, float] | None
+    velocity: tuple[float, float, float] | None
+    yaw: float | None
+    yaw_rate: float | None
+    stamp_s: float
+
+
+def _clip(v: float) -> float:
+    return max(-1.0, min(1.0, v)) if math.isfinite(v) else 0.0
+
+
+class Controller:
+    def __init__(self) -> None:
+        self.guided: GuidedTarget | None = None
+        self.hold_pos: tuple[float, float, float] | None = None
+        self.hold_depth: float | None = None
+        self.hold_yaw: float | None = None
+
+    def on_mode(self, emu: ArduSubEmulator, mode: int) -> None:
+        st = emu.model.state()
+        yaw = euler_from_quat(st.orientation)[2]
+        self.hold_pos, self.hold_depth, self.hold_yaw = st.position_ned, st.position_ned[2], yaw
+        if mode == M.GUIDED:  # GUIDED starts by holding where it is
+            self.guided = GuidedTarget(st.position_ned, None, yaw, None, emu.t_s)
+
+    def expire(self, t: float) -> None:
+        g = self.guided
+        if g is not None and g.velocity is not None and t - g.stamp_s > GUIDED_VEL_TIMEOUT_S:
+            g.velocity = (0.0, 0.0, 0.0)
+            g.yaw_rate = 0.0 if g.yaw_rate is not None else None
+
+    def command(self, emu: ArduSubEmulator, t: float) -> tuple[float, ...]:
+        st = emu.model.state()
+        yaw = euler_from_quat(st.orientation)[2]
+        pf, pl, pv, pyaw = emu.pilot
+        mode = emu.mode
+        if mode in (M.MANUAL, 0, 1):
+            return (pf, pl, pv, 0.0, 0.0, pyaw)
+        if mode in (M.ALT_HOLD, 21):
+            if abs(pv) > 0.02 or self.hold_depth is None:
+                self.hold_depth = st.position_ned[2]
+                vert = pv
+            else:
+                vert = self._vertical(self.hold_depth, st.position_ned[2], st.velocity_ned[2], None)
+            return (pf, pl, vert, 0.0, 0.0, pyaw)
+        if mode == M.SURFACE:
+            vert = -0.6 if st.position_ned[2] > -emu.param("SURFACE_DEPTH") / 100.0 else 0.0
+            return (pf, pl, vert, 0.0, 0.0, pyaw)
+        if mode == M.GUIDED and self.guided is not None:
+            g = self.guided
+            return self._track(st.position_ned, st.velocity_ned, yaw, g.position, g.velocity, g.yaw, g.yaw_rate,
+                               emu.param("WPNAV_SPEED") / 100.0, pyaw)
+        if mode in (M.POSHOLD, 3, 7, M.GUIDED):
+            if any(abs(v) > 0.02 for v in (pf, pl)):
+                self.hold_pos = st.position_ned
+            return self._track(st.position_ned, st.velocity_ned, yaw, self.hold_pos, None, self.hold_yaw, None,
+                               emu.param("WPNAV_SPEED") / 100.0, pyaw)
+        return (0.0,) * 6
+
+    @staticmethod
+    def _vertical(target: float, z: float, vz: float, v_ff: float | None) -> float:
+        vd = KP_POS * (target - z) + (v_ff or 0.0)
+        vd = max(-0.5, min(0.5, vd))
+        return _clip((vd + KP_VEL * (vd - vz)) / FULL_SPEED[2])
+
+    def _track(self, pos: tuple[float, float, float], vel: tuple[float, float, float], yaw: float,
+               p_t: tuple[float, float, float] | None, v_t: tuple[float, float, float] | None,
+               yaw_t: float | None, yaw_rate_t: float | None, speed: float, pilot_yaw: float) -> tuple[float, ...]:
+        vn, ve, vd = v_t if v_t is not None else (0.0, 0.0, 0.0)
+        if p_t is not None:
+            vn += KP_POS * (p_t[0] - pos[0])
+            ve += KP_POS * (p_t[1] - pos[1])
+            vd += KP_POS * (p_t[2] - pos[2])
+        h = math.hypot(vn, ve)
+        if h > speed and p_t is not None:
+            vn, ve = vn * speed / h, ve * speed / h
+        vn += KP_VEL * (vn - vel[0])
+        ve += KP_VEL * (ve - vel[1])
+        vd = vd + KP_VEL * (vd - vel[2])
+        c, s = math.cos(yaw), math.sin(yaw)
+        fwd, lat = c * vn + s * ve, -s * vn + c * ve
+        if abs(pilot_yaw) > 0.02:  # pilot yaw overrides the auto yaw (mode_guided.cpp)
+            r = pilot_yaw
+        elif yaw_rate_t is not None:
+            r = yaw_rate_t / FULL_YAW_RATE
+        elif yaw_t is not None:
+            r = KP_YAW * wrap_angle(yaw_t - yaw)
+        else:
+            r = 0.0
+        return (_clip(fwd / FULL_SPEED[0]), _clip(lat / FULL_SPEED[1]), _clip(vd / FULL_SPEED[2]), 0.0, 0.0, _clip(r))

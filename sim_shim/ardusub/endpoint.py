@@ -1,0 +1,76 @@
+"""One MAVLink endpoint of the emulator (like one BlueOS router endpoint): a pymavlink connection whose
+raw bytes pass through the fault injector. `udpin` endpoints answer every peer that has sent a packet."""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+from typing import Any
+
+from sim_shim.ardusub.faults import FaultInjector
+from vehicle.connection import Connection, open_connection, parse
+
+
+class Endpoint:
+    def __init__(self, text: str, faults: FaultInjector, sysid: int = 1, compid: int = 1):
+        self.conn_spec: Connection = parse(text)
+        self.conn = open_connection(self.conn_spec, sysid, compid)
+        self.faults = faults
+        self._delayed: list[tuple[float, int, bytes]] = []
+        self._seq = itertools.count()
+        self.bad_packets = 0
+        self.packets_in = 0
+
+    @property
+    def text(self) -> str:
+        return self.conn_spec.text
+
+    def fileno(self) -> int:
+        return int(self.conn.fd) if getattr(self.conn, "fd", None) is not None else int(self.conn.port.fileno())
+
+    def receive(self, now_s: float) -> list[Any]:
+        """All messages waiting on this endpoint (non-blocking)."""
+        out: list[Any] = []
+        for _ in range(200):
+            try:
+                data = self.conn.recv()
+            except OSError:
+                break
+            if not data:
+                break
+            msgs = self.conn.mav.parse_buffer(bytes(data) if not isinstance(data, bytes) else data) or []
+            for m in msgs:
+                if m.get_type() == "BAD_DATA":
+                    self.bad_packets += 1
+                    continue
+                self.packets_in += 1
+                if self.faults.incoming(now_s):
+                    out.append(m)
+        return out
+
+    def send(self, now_s: float, buf: bytes, is_ack: bool = False) -> None:
+        data, delay = self.faults.outgoing(now_s, buf, is_ack)
+        if data is None:
+            return
+        if delay > 0:
+            heapq.heappush(self._delayed, (now_s + delay, next(self._seq), data))
+        else:
+            self._write(data)
+
+    def flush_delayed(self, now_s: float) -> None:
+        while self._delayed and self._delayed[0][0] <= now_s:
+            _, _, data = heapq.heappop(self._delayed)
+            if not self.faults.link_cut(now_s):
+                self._write(data)
+
+    def _write(self, data: bytes) -> None:
+        try:
+            self.conn.write(data)
+        except OSError:
+            pass  # a peer that went away; UDP has no connection to lose
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        except Exception:
+            pass

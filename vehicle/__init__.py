@@ -1,0 +1,1 @@
+"""The vehicle component: MAVLink link to ArduSub, telemetry, pose EKF, safety authority."""
