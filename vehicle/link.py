@@ -1,0 +1,375 @@
+"""The MAVLink link to ArduSub: one pymavlink connection, our HEARTBEAT, link up/lost, message rates,
+commands that wait for their COMMAND_ACK, and the GUIDED setpoint and neutral MANUAL_CONTROL streams.
+
+Everything on the wire happens on the link's own thread, so a slow command never delays a heartbeat.
+Periodic sends and the link watchdog run on the service clock (simulated time works); ACK and confirm
+timeouts are wall time, as they are wire round trips. Every wait has a timeout.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import select
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from concurrent.futures import Future
+from dataclasses import dataclass, field
+from typing import Any
+
+from bus.clock import Clock
+from vehicle import connection, modes
+from vehicle.config import VehicleConfig
+
+CMD_ARM, CMD_SET_MODE, CMD_INTERVAL, CMD_REQUEST_MSG = 400, 176, 511, 512
+SET_MODE_MSG_ID = 11  # ArduSub acks the SET_MODE message with command = 11
+RESULTS = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
+           5: "IN_PROGRESS", 6: "CANCELLED", 7: "COMMAND_LONG_ONLY", 8: "COMMAND_INT_ONLY",
+           9: "UNSUPPORTED_MAV_FRAME"}
+ACCEPTED, TEMP_REJECTED, UNSUPPORTED, IN_PROGRESS = 0, 1, 3, 5
+MAV_FRAME_LOCAL_NED = 1
+MASK_POS_YAW = 0x9F8  # position + yaw (velocity, acceleration, yaw rate ignored)
+MASK_POS = 0xDF8
+MASK_VEL_YAW = 0x9C7
+MASK_VEL_YAW_RATE = 0x5C7
+MASK_VEL = 0xDC7
+MASK_POS_VEL_YAW = 0x9C0
+
+
+class CommandError(RuntimeError):
+    """The autopilot refused a command, never answered, or did not confirm it."""
+
+
+@dataclass
+class WireSetpoint:
+    """What goes into SET_POSITION_TARGET_LOCAL_NED (frame LOCAL_NED), already clamped by safety."""
+
+    position: tuple[float, float, float] | None = None
+    velocity: tuple[float, float, float] | None = None
+    yaw: float | None = None
+    yaw_rate: float | None = None
+    stamp_ns: int = 0  # when safety produced it (for latency measurement)
+
+    def type_mask(self) -> int:
+        if self.position is not None and self.velocity is not None:
+            return MASK_POS_VEL_YAW if self.yaw is not None else 0xDC0
+        if self.position is not None:
+            return MASK_POS_YAW if self.yaw is not None else MASK_POS
+        if self.yaw_rate is not None:
+            return MASK_VEL_YAW_RATE
+        return MASK_VEL_YAW if self.yaw is not None else MASK_VEL
+
+
+@dataclass
+class _Command:
+    command: int
+    params: list[float]
+    future: Future[str]
+    label: str
+    confirm: Callable[[Link], bool] | None = None
+    as_set_mode_msg: bool = False
+    tries: int = 0
+    deadline: float = 0.0
+    confirm_deadline: float | None = None
+    fallback_done: bool = False
+    retries: int = 0
+
+
+@dataclass
+class LinkEvent:
+    kind: str  # "up" | "lost" | "command"
+    stamp_ns: int
+    text: str = ""
+
+
+@dataclass
+class _HB:
+    armed: bool | None = None
+    mode: int | None = None
+    stamp_ns: int | None = None
+    last_text: tuple[float, str] = (0.0, "")
+    texts: deque[str] = field(default_factory=lambda: deque(maxlen=20))
+
+
+class Link:
+    def __init__(self, cfg: VehicleConfig, clock: Clock):
+        self.cfg = cfg
+        self.clock = clock
+        self.conn_spec = connection.parse(cfg.connection, cfg.baud)
+        self.conn: Any = None
+        self.inbox: queue.Queue[tuple[Any, int]] = queue.Queue(maxsize=5000)
+        self.events: queue.Queue[LinkEvent] = queue.Queue()
+        self.up = False
+        self.hb = _HB()
+        self.sent: dict[str, int] = {}
+        self._commands: deque[_Command] = deque()
+        self._active: _Command | None = None
+        self._cmd_lock = threading.Lock()
+        self._setpoint: WireSetpoint | None = None
+        self._setpoint_dirty = False
+        self._next: dict[str, int] = {}
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._wake_r, self._wake_w = os.pipe()
+        self.on_setpoint_sent: Callable[[WireSetpoint, int], None] | None = None
+        self._calls: list[Callable[[], None]] = []
+
+    # --- lifecycle -------------------------------------------------------------------------------
+    def open(self) -> None:
+        """Open the connection (raises connection.LinkOpenError) and start the link thread."""
+        self.conn = connection.open_connection(self.conn_spec, self.cfg.source_system, self.cfg.source_component)
+        self._thread = threading.Thread(target=self._run, name="mavlink-link", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._wake()
+        if self._thread is not None:
+            self._thread.join(3.0)
+        if self.conn is not None:
+            try:
+                self.conn.close()
+            except Exception:
+                pass
+        for fd in (self._wake_r, self._wake_w):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        with self._cmd_lock:
+            pending = list(self._commands) + ([self._active] if self._active else [])
+            self._commands.clear()
+            self._active = None
+        for c in pending:
+            if not c.future.done():
+                c.future.set_exception(CommandError(f"{c.label}: link closed"))
+
+    def _wake(self) -> None:
+        try:
+            os.write(self._wake_w, b"x")
+        except OSError:
+            pass
+
+    # --- the service's API -------------------------------------------------------------------------
+    def set_setpoint(self, sp: WireSetpoint | None) -> None:
+        """The target to stream in GUIDED (None: stop streaming). Sent at once, then every setpoint_period_s."""
+        self._setpoint = sp
+        self._setpoint_dirty = sp is not None
+        self._wake()
+
+    def command(self, command: int, params: list[float], label: str = "",
+                confirm: Callable[[Link], bool] | None = None, urgent: bool = False,
+                as_set_mode_msg: bool = False) -> Future[str]:
+        fut: Future[str] = Future()
+        c = _Command(command, (list(params) + [0.0] * 7)[:7], fut, label or f"command {command}", confirm,
+                     as_set_mode_msg)
+        with self._cmd_lock:
+            if urgent:
+                self._commands.appendleft(c)
+            else:
+                self._commands.append(c)
+        self._wake()
+        return fut
+
+    def arm(self, force: bool = False) -> Future[str]:
+        return self.command(CMD_ARM, [1.0, 21196.0 if force else 0.0], "arm",
+                            confirm=lambda lk: lk.hb.armed is True, urgent=True)
+
+    def disarm(self, force: bool = False) -> Future[str]:
+        return self.command(CMD_ARM, [0.0, 21196.0 if force else 0.0], "disarm",
+                            confirm=lambda lk: lk.hb.armed is False, urgent=True)
+
+    def set_mode(self, mode: str | int) -> Future[str]:
+        number = mode if isinstance(mode, int) else modes.number_of(mode)
+        return self.command(CMD_SET_MODE, [float(modes.CUSTOM_MODE_ENABLED), float(number)],
+                            f"mode {modes.name_of(number)}", confirm=lambda lk: lk.hb.mode == number, urgent=True)
+
+    def set_message_interval(self, message_id: int, rate_hz: float) -> Future[str]:
+        interval = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
+        return self.command(CMD_INTERVAL, [float(message_id), interval, 0, 0, 0, 0, 0],
+                            f"message interval {message_id}")
+
+    def request_message(self, message_id: int) -> Future[str]:
+        return self.command(CMD_REQUEST_MSG, [float(message_id)], f"request message {message_id}")
+
+    def request_param(self, name: str) -> None:
+        self._call(lambda: self.conn.mav.param_request_read_send(self.cfg.target_system, self.cfg.target_component,
+                                                                 name.encode(), -1))
+
+    def _call(self, fn: Callable[[], None]) -> None:
+        with self._cmd_lock:
+            self._calls.append(fn)
+        self._wake()
+
+    # --- the link thread -------------------------------------------------------------------------
+    def _run(self) -> None:
+        fd = getattr(self.conn, "fd", None)
+        while not self._stop.is_set():
+            rlist = [self._wake_r] + ([fd] if fd is not None else [])
+            try:
+                ready, _, _ = select.select(rlist, [], [], 0.02)
+            except (OSError, ValueError):
+                ready = []
+            if self._wake_r in ready:
+                try:
+                    os.read(self._wake_r, 4096)
+                except OSError:
+                    pass
+            try:
+                self._receive()
+                self._periodic()
+                self._drive_commands()
+            except Exception as e:  # keep the link alive; the service sees the event
+                self.events.put(LinkEvent("error", self.clock.now_ns(), f"{type(e).__name__}: {e}"))
+                time.sleep(0.05)
+
+    def _receive(self) -> None:
+        for _ in range(500):
+            msg = self.conn.recv_msg()
+            if msg is None:
+                return
+            now = self.clock.now_ns()
+            typ = msg.get_type()
+            if typ != "BAD_DATA" and (msg.get_srcSystem(), msg.get_srcComponent()) == (
+                    self.cfg.target_system, self.cfg.target_component):
+                if typ == "HEARTBEAT" and msg.type == modes.MAV_TYPE_SUBMARINE:
+                    self.hb.armed = bool(msg.base_mode & modes.SAFETY_ARMED)
+                    self.hb.mode = int(msg.custom_mode)
+                    self.hb.stamp_ns = now
+                    if not self.up:
+                        self.up = True
+                        self.events.put(LinkEvent("up", now))
+                        self._next.pop("rates", None)  # request rates at once on (re)connect
+                elif typ == "COMMAND_ACK":
+                    self._on_ack(msg)
+                elif typ == "STATUSTEXT":
+                    text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+                    self.hb.last_text = (time.monotonic(), text.rstrip("\x00"))
+            try:
+                self.inbox.put_nowait((msg, now))
+            except queue.Full:
+                pass
+
+    def _due(self, name: str, period_s: float, now: int) -> bool:
+        nxt = self._next.get(name)
+        if nxt is None or now >= nxt:
+            self._next[name] = now + int(period_s * 1e9)
+            return True
+        return False
+
+    def _periodic(self) -> None:
+        now = self.clock.now_ns()
+        with self._cmd_lock:
+            calls, self._calls = self._calls, []
+        for fn in calls:
+            fn()
+        if now == 0:
+            return  # a simulated clock before its first tick
+        mav = self.conn.mav
+        if self._due("heartbeat", self.cfg.heartbeat_period_s, now):
+            gcs = self.cfg.source_system == 255
+            mav.heartbeat_send(6 if gcs else 18, 8, 0, 0, 4)  # GCS or ONBOARD_CONTROLLER, autopilot INVALID
+            self.sent["HEARTBEAT"] = self.sent.get("HEARTBEAT", 0) + 1
+        if self.up and self.hb.stamp_ns is not None and now - self.hb.stamp_ns > self.cfg.link_timeout_s * 1e9:
+            self.up = False
+            self.events.put(LinkEvent("lost", now, f"no autopilot heartbeat for {self.cfg.link_timeout_s:g} s"))
+        if self.up and self._due("rates", self.cfg.rate_request_period_s, now):
+            from vehicle.telemetry import MESSAGE_IDS
+
+            for name, hz in self.cfg.message_rates_hz.items():
+                self.set_message_interval(MESSAGE_IDS[name], hz)
+            for p in ("BARO2_GND_PRESS", "BARO_SPEC_GRAV"):
+                mav.param_request_read_send(self.cfg.target_system, self.cfg.target_component, p.encode(), -1)
+        if self.cfg.pilot_input_failsafe and self._due("manual", self.cfg.manual_control_period_s, now):
+            mav.manual_control_send(self.cfg.target_system, 0, 0, 500, 0, 0)  # neutral; z 500 is ArduSub's zero
+            self.sent["MANUAL_CONTROL"] = self.sent.get("MANUAL_CONTROL", 0) + 1
+        sp = self._setpoint
+        if sp is not None and self.hb.mode == modes.BY_NAME["GUIDED"].number and (
+                self._setpoint_dirty or self._due("setpoint", self.cfg.setpoint_period_s, now)):
+            self._setpoint_dirty = False
+            self._next["setpoint"] = now + int(self.cfg.setpoint_period_s * 1e9)
+            self._send_setpoint(sp)
+
+    def _send_setpoint(self, sp: WireSetpoint) -> None:
+        p = sp.position or (0.0, 0.0, 0.0)
+        v = sp.velocity or (0.0, 0.0, 0.0)
+        self.conn.mav.set_position_target_local_ned_send(
+            self.clock.now_ns() // 1_000_000 % 2**32, self.cfg.target_system, self.cfg.target_component,
+            MAV_FRAME_LOCAL_NED, sp.type_mask(), p[0], p[1], p[2], v[0], v[1], v[2], 0.0, 0.0, 0.0,
+            sp.yaw or 0.0, sp.yaw_rate or 0.0)
+        self.sent["SET_POSITION_TARGET_LOCAL_NED"] = self.sent.get("SET_POSITION_TARGET_LOCAL_NED", 0) + 1
+        if self.on_setpoint_sent is not None:
+            self.on_setpoint_sent(sp, time.perf_counter_ns())
+
+    # --- commands ----------------------------------------------------------------------------------
+    def _send_command(self, c: _Command) -> None:
+        mav = self.conn.mav
+        if c.as_set_mode_msg:
+            mav.set_mode_send(self.cfg.target_system, int(c.params[0]), int(c.params[1]))
+        else:
+            mav.command_long_send(self.cfg.target_system, self.cfg.target_component, c.command,
+                                  min(c.tries, 255), *c.params)  # confirmation counts the retransmissions
+        c.tries += 1
+        c.deadline = time.monotonic() + self.cfg.command_timeout_s
+
+    def _finish(self, c: _Command, result: str | None, error: str | None = None) -> None:
+        if error is not None:
+            c.future.set_exception(CommandError(error))
+        else:
+            c.future.set_result(result or "ACCEPTED")
+        self.events.put(LinkEvent("command", self.clock.now_ns(), f"{c.label}: {error or result}"))
+        self._active = None
+
+    def _drive_commands(self) -> None:
+        with self._cmd_lock:
+            if self._active is None and self._commands:
+                self._active = self._commands.popleft()
+                self._send_command(self._active)
+                return
+        c = self._active
+        if c is None:
+            return
+        now = time.monotonic()
+        if c.confirm_deadline is not None:
+            if c.confirm is not None and c.confirm(self):
+                self._finish(c, "ACCEPTED")
+            elif now > c.confirm_deadline:
+                self._finish(c, None, f"{c.label}: acknowledged but not confirmed by the autopilot's heartbeat"
+                                      f" within {self.cfg.confirm_timeout_s:g} s")
+            return
+        if now > c.deadline:
+            if c.tries >= self.cfg.command_retries:
+                self._finish(c, None, f"{c.label}: no COMMAND_ACK from {self.cfg.target_system}/"
+                                      f"{self.cfg.target_component} after {c.tries} tries")
+            else:
+                self._send_command(c)
+
+    def _on_ack(self, ack: Any) -> None:
+        c = self._active
+        if c is None:
+            return
+        expected = SET_MODE_MSG_ID if c.as_set_mode_msg else c.command
+        if ack.command != expected and not (c.command == CMD_SET_MODE and ack.command == SET_MODE_MSG_ID):
+            return
+        res = int(ack.result)
+        if res == IN_PROGRESS:
+            c.deadline = time.monotonic() + 3 * self.cfg.command_timeout_s  # more ACKs follow: wait longer
+            return
+        if res == TEMP_REJECTED:
+            c.deadline = time.monotonic() + self.cfg.command_timeout_s  # retried on the timeout
+            return
+        if res == UNSUPPORTED and c.command == CMD_SET_MODE and not c.as_set_mode_msg and not c.fallback_done:
+            c.as_set_mode_msg, c.fallback_done, c.tries = True, True, 0  # older firmware: try SET_MODE
+            self._send_command(c)
+            return
+        if res != ACCEPTED:
+            t, text = self.hb.last_text
+            why = f": {text}" if text and time.monotonic() - t < 2.0 else ""
+            self._finish(c, None, f"{c.label} refused by the autopilot ({RESULTS.get(res, res)}){why}")
+            return
+        if c.confirm is None or c.confirm(self):
+            self._finish(c, "ACCEPTED")
+        else:
+            c.confirm_deadline = time.monotonic() + self.cfg.confirm_timeout_s

@@ -1,0 +1,194 @@
+"""Telemetry decoder: pymavlink messages from ArduSub → `VehicleState` (pure: time comes in with each message).
+
+Armed state and mode come only from the autopilot's heartbeat (target sysid/compid, type SUBMARINE):
+BlueOS's 1/194 heartbeat has base_mode 128 and ground stations' have custom_mode 0, and neither decides
+anything. Depth is ArduSub's own formula on SCALED_PRESSURE2 (the Bar30, baro instance 1),
+`(press_abs·100 − P_surface) / (9800·SG)`, with VFR_HUD.alt (−depth) as the fallback.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from bus.messages import LinkStats, VehicleState
+from vehicle import connection as _connection  # noqa: F401  (MAVLINK20 before pymavlink)
+from vehicle import modes
+
+from pymavlink.dialects.v20 import ardupilotmega as _mav  # noqa: E402,I001
+
+MESSAGE_IDS: dict[str, int] = {cls.msgname: mid for mid, cls in _mav.mavlink_map.items()}
+DEFAULT_SURFACE_PA = 101325.0
+DEPTH_FRESH_NS = 2_000_000_000  # SCALED_PRESSURE2 older than this: fall back to VFR_HUD
+EKF_POS_REL, EKF_POS_ABS, EKF_CONST_POS = 8, 16, 128
+TEXT_FAILSAFES = {
+    "lost manual control": "pilot_input",
+    "heartbeat lost": "gcs",
+    "leak detected": "leak",
+    "ekf bad": "ekf",
+    "depth sensor error": "depth_sensor",
+    "battery": "battery",
+}
+
+
+@dataclass
+class Attitude:
+    stamp_ns: int
+    roll: float
+    pitch: float
+    yaw: float
+    yaw_rate: float
+
+
+@dataclass
+class LocalPosition:
+    stamp_ns: int
+    position: tuple[float, float, float]
+    velocity: tuple[float, float, float]
+
+
+class TelemetryDecoder:
+    def __init__(self, target_system: int = 1, target_component: int = 1,
+                 surface_pressure_pa: float | None = None, baro_spec_grav: float | None = None):
+        self.target = (target_system, target_component)
+        self.cfg_surface_pa = surface_pressure_pa
+        self.cfg_spec_grav = baro_spec_grav
+        self.params: dict[str, float] = {}
+        self.armed = False
+        self.mode_number: int | None = None
+        self.system_status = 0
+        self.last_heartbeat_ns: int | None = None
+        self.attitude: Attitude | None = None
+        self.depth_m: float | None = None
+        self.depth_source = ""
+        self.depth_stamp_ns: int | None = None
+        self._press_stamp_ns: int | None = None
+        self.local: LocalPosition | None = None
+        self.position_ok = False
+        self.battery_v: float | None = None
+        self.battery_pct: float | None = None
+        self.leak = False
+        self.failsafes: set[str] = set()
+        self.status_text = ""
+        self.texts: list[tuple[int, str]] = []
+        self.packets = 0
+        self.lost = 0
+        self.bad_crc = 0
+        self._seq: int | None = None
+        self.counts: dict[str, int] = {}
+
+    @property
+    def mode(self) -> str:
+        return "UNKNOWN" if self.mode_number is None else modes.name_of(self.mode_number)
+
+    def surface_pressure_pa(self) -> float:
+        if self.cfg_surface_pa is not None:
+            return self.cfg_surface_pa
+        return self.params.get("BARO2_GND_PRESS") or DEFAULT_SURFACE_PA
+
+    def spec_grav(self) -> float:
+        if self.cfg_spec_grav is not None:
+            return self.cfg_spec_grav
+        return self.params.get("BARO_SPEC_GRAV") or 1.0
+
+    def depth_from_pressure(self, press_abs_hpa: float) -> float:
+        return (press_abs_hpa * 100.0 - self.surface_pressure_pa()) / (9800.0 * self.spec_grav())
+
+    def feed(self, msg: Any, t_ns: int) -> list[str]:
+        """Take one message received at t_ns; returns events ('armed', 'disarmed', 'mode GUIDED', texts)."""
+        typ = msg.get_type()
+        if typ == "BAD_DATA":
+            self.bad_crc += 1
+            return []
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if src != self.target:
+            return []
+        self.packets += 1
+        self.counts[typ] = self.counts.get(typ, 0) + 1
+        seq = msg.get_seq()
+        if self._seq is not None:
+            gap = (seq - self._seq - 1) % 256
+            if gap < 128:  # bigger gaps are reorders or a reboot, not loss
+                self.lost += gap
+        self._seq = seq
+        handler = getattr(self, f"_on_{typ.lower()}", None)
+        return handler(msg, t_ns) or [] if handler else []
+
+    def _on_heartbeat(self, msg: Any, t_ns: int) -> list[str]:
+        if msg.type != modes.MAV_TYPE_SUBMARINE:
+            return []
+        events = []
+        armed = bool(msg.base_mode & modes.SAFETY_ARMED)
+        if armed != self.armed or self.last_heartbeat_ns is None:
+            events.append("armed" if armed else "disarmed")
+        if msg.custom_mode != self.mode_number:
+            events.append(f"mode {modes.name_of(msg.custom_mode)}")
+        self.armed, self.mode_number = armed, int(msg.custom_mode)
+        self.system_status = int(msg.system_status)
+        if self.system_status != 5:
+            self.failsafes.discard("pilot_input")
+            self.failsafes.discard("gcs")
+        self.last_heartbeat_ns = t_ns
+        return events
+
+    def _on_attitude(self, msg: Any, t_ns: int) -> None:
+        self.attitude = Attitude(t_ns, float(msg.roll), float(msg.pitch), float(msg.yaw), float(msg.yawspeed))
+
+    def _on_attitude_quaternion(self, msg: Any, t_ns: int) -> None:
+        from bus.frames import euler_from_quat
+
+        r, p, y = euler_from_quat((float(msg.q2), float(msg.q3), float(msg.q4), float(msg.q1)))
+        self.attitude = Attitude(t_ns, r, p, y, float(msg.yawspeed))
+
+    def _on_scaled_pressure2(self, msg: Any, t_ns: int) -> None:
+        self.depth_m = self.depth_from_pressure(float(msg.press_abs))
+        self.depth_source, self.depth_stamp_ns, self._press_stamp_ns = "SCALED_PRESSURE2", t_ns, t_ns
+
+    def _on_vfr_hud(self, msg: Any, t_ns: int) -> None:
+        if self._press_stamp_ns is None or t_ns - self._press_stamp_ns > DEPTH_FRESH_NS:
+            self.depth_m, self.depth_source, self.depth_stamp_ns = -float(msg.alt), "VFR_HUD", t_ns
+
+    def _on_local_position_ned(self, msg: Any, t_ns: int) -> None:
+        self.local = LocalPosition(t_ns, (float(msg.x), float(msg.y), float(msg.z)),
+                                   (float(msg.vx), float(msg.vy), float(msg.vz)))
+
+    def _on_ekf_status_report(self, msg: Any, t_ns: int) -> None:
+        f = int(msg.flags)
+        self.position_ok = bool(f & (EKF_POS_REL | EKF_POS_ABS)) and not f & EKF_CONST_POS
+
+    def _on_sys_status(self, msg: Any, t_ns: int) -> None:
+        if msg.voltage_battery not in (0, 65535):
+            self.battery_v = msg.voltage_battery / 1000.0
+        self.battery_pct = None if msg.battery_remaining < 0 else float(msg.battery_remaining)
+
+    def _on_param_value(self, msg: Any, t_ns: int) -> None:
+        pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+        self.params[pid.rstrip("\x00")] = float(msg.param_value)
+
+    def _on_statustext(self, msg: Any, t_ns: int) -> list[str]:
+        text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+        text = text.rstrip("\x00")
+        self.status_text = text
+        self.texts.append((t_ns, text))
+        low = text.lower()
+        for pat, name in TEXT_FAILSAFES.items():
+            if pat in low:
+                self.failsafes.add(name)
+                if name == "leak":
+                    self.leak = True
+        return [f"text {text}"]
+
+    def heartbeat_age_s(self, now_ns: int) -> float | None:
+        return None if self.last_heartbeat_ns is None else (now_ns - self.last_heartbeat_ns) / 1e9
+
+    def state(self, now_ns: int, link_up: bool) -> VehicleState:
+        att = self.attitude
+        fs = sorted(self.failsafes | ({"critical"} if self.system_status == 5 and not self.failsafes else set()))
+        return VehicleState(
+            stamp_ns=now_ns, armed=self.armed, mode=self.mode, depth_m=self.depth_m, depth_source=self.depth_source,
+            roll=att.roll if att else 0.0, pitch=att.pitch if att else 0.0, yaw=att.yaw if att else 0.0,
+            battery_v=self.battery_v, battery_pct=self.battery_pct, leak=self.leak, failsafe=fs,
+            status_text=self.status_text,
+            link=LinkStats(up=link_up, packets=self.packets, lost=self.lost, bad_crc=self.bad_crc,
+                           heartbeat_age_s=self.heartbeat_age_s(now_ns)),
+        )
