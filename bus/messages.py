@@ -36,6 +36,8 @@ class VehicleState(Struct):
     failsafe: list[str] = []
     status_text: str = ""
     link: LinkStats = msgspec.field(default_factory=LinkStats)
+    safety_state: str = ""  # IDLE | ACTIVE | HOLD | SURFACE | DISARM (vehicle/safety.py)
+    safety_reason: str = ""
 
 
 class NavState(Struct):

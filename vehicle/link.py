@@ -155,9 +155,11 @@ class Link:
     # --- the service's API -------------------------------------------------------------------------
     def set_setpoint(self, sp: WireSetpoint | None) -> None:
         """The target to stream in GUIDED (None: stop streaming). Sent at once, then every setpoint_period_s."""
-        self._setpoint = sp
-        self._setpoint_dirty = sp is not None
-        self._wake()
+        old, self._setpoint = self._setpoint, sp
+        if sp is not None and (old is None or (old.position, old.velocity, old.yaw, old.yaw_rate) !=
+                               (sp.position, sp.velocity, sp.yaw, sp.yaw_rate)):
+            self._setpoint_dirty = True
+            self._wake()
 
     def command(self, command: int, params: list[float], label: str = "",
                 confirm: Callable[[Link], bool] | None = None, urgent: bool = False,

@@ -1,0 +1,199 @@
+"""Pose EKF (filterpy): position and velocity in the world frame (NED) and yaw → `NavState`.
+
+State x = [n, e, d, vn, ve, vd, yaw], constant-velocity process with white-acceleration noise. Inputs:
+attitude yaw, depth, DVL velocity (body FRD, rotated by the estimated yaw), LOCAL_POSITION_NED when
+ArduSub has a position, and the commanded velocity as a weak prior. Every measurement is gated by its
+Mahalanobis distance (chi-square quantile of its size) and rejections are counted; a long run of
+rejections (divergence) re-initialises the filter. The pose is marked invalid, with a reason, when depth
+or yaw is missing for longer than their timeouts, the horizontal uncertainty is too large, or the
+state is not finite. Pure: every call carries its measurement time.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+from scipy.stats import chi2
+
+from bus.frames import quat_from_euler, wrap_angle
+from bus.messages import NavState
+from vehicle.config import EkfConfig
+
+N, E, D, VN, VE, VD, YAW = range(7)
+
+
+class PoseEkf:
+    def __init__(self, cfg: EkfConfig):
+        self.cfg = cfg
+        self.kf = KalmanFilter(dim_x=7, dim_z=1)
+        self._gates = {k: float(chi2.ppf(cfg.gate_probability, k)) for k in (1, 2, 3)}
+        self.accepted: dict[str, int] = {}
+        self.rejected: dict[str, int] = {}
+        self._consecutive_rejects = 0
+        self.roll = 0.0
+        self.pitch = 0.0
+        self.reset()
+
+    def reset(self) -> None:
+        self.kf.x = np.zeros((7, 1))
+        self.kf.P = np.diag([100.0, 100.0, 100.0, 1.0, 1.0, 1.0, 10.0])
+        self.t_ns: int | None = None
+        self.last_depth_ns: int | None = None
+        self.last_yaw_ns: int | None = None
+        self.have_xy = False
+        self.have_yaw = False
+        self.have_depth = False
+        self.resets = getattr(self, "resets", -1) + 1
+
+    # --- prediction ---------------------------------------------------------------------------------
+    def predict(self, t_ns: int) -> None:
+        if self.t_ns is None:
+            self.t_ns = t_ns
+            return
+        dt = (t_ns - self.t_ns) / 1e9
+        if dt <= 0:
+            return  # out-of-order measurements are applied at the filter's time
+        dt = min(dt, 1.0)
+        F = np.eye(7)
+        F[N, VN] = F[E, VE] = F[D, VD] = dt
+        q = self.cfg.accel_noise_m_s2 ** 2
+        Q = np.zeros((7, 7))
+        for p, v in ((N, VN), (E, VE), (D, VD)):
+            Q[p, p] = q * dt ** 4 / 4
+            Q[p, v] = Q[v, p] = q * dt ** 3 / 2
+            Q[v, v] = q * dt ** 2
+        Q[YAW, YAW] = (self.cfg.yaw_rate_noise_rad_s * dt) ** 2
+        self.kf.predict(F=F, Q=Q)
+        self.kf.x[YAW, 0] = wrap_angle(float(self.kf.x[YAW, 0]))
+        self.t_ns = t_ns
+
+    # --- updates --------------------------------------------------------------------------------------
+    def _update(self, name: str, z: np.ndarray, H: np.ndarray, R: np.ndarray, angle_row: int | None = None,
+                gate: bool = True) -> bool:
+        x, P = self.kf.x, self.kf.P
+        y = z - H @ x
+        if angle_row is not None:
+            y[angle_row, 0] = wrap_angle(float(y[angle_row, 0]))
+        S = H @ P @ H.T + R
+        try:
+            d2 = float(y.T @ np.linalg.solve(S, y))
+        except np.linalg.LinAlgError:
+            d2 = math.inf
+        if gate and not (d2 <= self._gates[len(z)]):
+            self.rejected[name] = self.rejected.get(name, 0) + 1
+            self._consecutive_rejects += 1
+            if self._consecutive_rejects > self.cfg.max_consecutive_rejects:
+                self.reset()  # diverged: start again from the next measurements
+            return False
+        K = P @ H.T @ np.linalg.inv(S)
+        self.kf.x = x + K @ y
+        I_KH = np.eye(7) - K @ H
+        self.kf.P = I_KH @ P @ I_KH.T + K @ R @ K.T  # Joseph form: stays symmetric positive definite
+        self.kf.x[YAW, 0] = wrap_angle(float(self.kf.x[YAW, 0]))
+        self.accepted[name] = self.accepted.get(name, 0) + 1
+        self._consecutive_rejects = 0
+        return True
+
+    def update_depth(self, t_ns: int, depth_m: float) -> bool:
+        if not math.isfinite(depth_m):
+            return False
+        self.predict(t_ns)
+        H = np.zeros((1, 7))
+        H[0, D] = 1.0
+        first = not self.have_depth
+        if first:
+            self.kf.x[D, 0] = depth_m
+        ok = self._update("depth", np.array([[depth_m]]), H, np.array([[self.cfg.depth_std_m ** 2]]), gate=not first)
+        if ok:
+            self.have_depth, self.last_depth_ns = True, t_ns
+        return ok
+
+    def update_attitude(self, t_ns: int, roll: float, pitch: float, yaw: float) -> bool:
+        if not all(math.isfinite(v) for v in (roll, pitch, yaw)):
+            return False
+        self.predict(t_ns)
+        self.roll, self.pitch = roll, pitch
+        H = np.zeros((1, 7))
+        H[0, YAW] = 1.0
+        first = not self.have_yaw
+        if first:
+            self.kf.x[YAW, 0] = yaw
+            self.kf.P[YAW, YAW] = self.cfg.yaw_std_rad ** 2
+        ok = self._update("yaw", np.array([[yaw]]), H, np.array([[self.cfg.yaw_std_rad ** 2]]), angle_row=0,
+                          gate=not first)
+        if ok:
+            self.have_yaw, self.last_yaw_ns = True, t_ns
+        return ok
+
+    def update_dvl(self, t_ns: int, v_body: tuple[float, float, float], std: float | None = None) -> bool:
+        """DVL velocity in the body frame (x forward, y right, z down), rotated by the estimated yaw."""
+        if not all(math.isfinite(v) for v in v_body) or not self.have_yaw:
+            return False
+        self.predict(t_ns)
+        yaw = float(self.kf.x[YAW, 0])
+        c, s = math.cos(yaw), math.sin(yaw)
+        v_world = np.array([[c * v_body[0] - s * v_body[1]], [s * v_body[0] + c * v_body[1]], [v_body[2]]])
+        H = np.zeros((3, 7))
+        H[0, VN] = H[1, VE] = H[2, VD] = 1.0
+        r = (std or self.cfg.dvl_std_m_s) ** 2
+        return self._update("dvl", v_world, H, np.eye(3) * r)
+
+    def update_position(self, t_ns: int, n: float, e: float) -> bool:
+        """Horizontal position from ArduSub's LOCAL_POSITION_NED (only when it has a position)."""
+        if not (math.isfinite(n) and math.isfinite(e)):
+            return False
+        self.predict(t_ns)
+        H = np.zeros((2, 7))
+        H[0, N] = H[1, E] = 1.0
+        first = not self.have_xy
+        if first:
+            self.kf.x[N, 0], self.kf.x[E, 0] = n, e
+        ok = self._update("position", np.array([[n], [e]]), H, np.eye(2) * self.cfg.position_std_m ** 2,
+                          gate=not first)
+        if ok:
+            self.have_xy = True
+        return ok
+
+    def update_command_velocity(self, t_ns: int, v_world: tuple[float, float, float]) -> bool:
+        """The commanded velocity as a weak prior (not gated: it is a hint, with a large variance)."""
+        if not all(math.isfinite(v) for v in v_world):
+            return False
+        self.predict(t_ns)
+        H = np.zeros((3, 7))
+        H[0, VN] = H[1, VE] = H[2, VD] = 1.0
+        return self._update("command", np.array(v_world, dtype=float).reshape(3, 1), H,
+                            np.eye(3) * self.cfg.command_velocity_std_m_s ** 2, gate=False)
+
+    # --- output ---------------------------------------------------------------------------------------
+    def validity(self, now_ns: int) -> tuple[bool, str]:
+        x, P = self.kf.x, self.kf.P
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
+            self.reset()
+            return False, "diverged (non-finite state)"
+        if self.last_depth_ns is None or (now_ns - self.last_depth_ns) / 1e9 > self.cfg.depth_timeout_s:
+            return False, "no depth"
+        if self.last_yaw_ns is None or (now_ns - self.last_yaw_ns) / 1e9 > self.cfg.yaw_timeout_s:
+            return False, "no attitude"
+        if not self.have_xy:
+            return False, "no horizontal position"
+        std = math.sqrt(max(P[N, N], P[E, E]))
+        if std > self.cfg.max_position_std_m:
+            return False, f"horizontal uncertainty {std:.1f} m"
+        return True, ""
+
+    def state(self, now_ns: int) -> NavState:
+        """The pose at now_ns (predicted forward from the last measurement, without changing the filter)."""
+        x = self.kf.x[:, 0].copy()
+        if self.t_ns is not None and now_ns > self.t_ns:
+            dt = min((now_ns - self.t_ns) / 1e9, 1.0)
+            x[N:D + 1] += x[VN:VD + 1] * dt
+        valid, reason = self.validity(now_ns)
+        yaw = wrap_angle(float(x[YAW]))
+        return NavState(
+            stamp_ns=now_ns, position=(float(x[N]), float(x[E]), float(x[D])),
+            orientation=quat_from_euler(self.roll, self.pitch, yaw),
+            velocity=(float(x[VN]), float(x[VE]), float(x[VD])), yaw=yaw,
+            covariance=[float(v) for v in self.kf.P.reshape(-1)], valid=valid, reason=reason,
+        )
