@@ -78,7 +78,7 @@ class PoseEkf:
             y[angle_row, 0] = wrap_angle(float(y[angle_row, 0]))
         S = H @ P @ H.T + R
         try:
-            d2 = float(y.T @ np.linalg.solve(S, y))
+            d2 = (y.T @ np.linalg.solve(S, y)).item()
         except np.linalg.LinAlgError:
             d2 = math.inf
         if gate and not (d2 <= self._gates[len(z)]):

@@ -81,6 +81,8 @@ class VehicleService(Service):
             except queue.Empty:
                 break
             level = {"up": "info", "lost": "warning", "error": "error"}.get(ev.kind, "info")
+            if ev.kind == "command" and ev.text.startswith(("message interval", "request message")):
+                level = "debug"  # periodic rate requests
             self.log(level, f"link {ev.kind}" + (f": {ev.text}" if ev.text else ""))
             self.count(f"link_{ev.kind}")
         if self.dvl is not None:
