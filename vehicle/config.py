@@ -68,7 +68,7 @@ class EkfConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     depth_timeout_s: float = 1.0
     yaw_timeout_s: float = 1.0
     max_position_std_m: float = 2.0  # beyond this the horizontal pose is invalid (dead reckoning too long)
-    max_consecutive_rejects: int = 20  # divergence: re-initialise from the next measurement
+    divergence_rejects: int = 20  # N of one input's last 2N rejected: re-initialise from its next one
 
     def __post_init__(self) -> None:
         for f in self.__struct_fields__:

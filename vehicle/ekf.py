@@ -4,7 +4,7 @@ State x = [n, e, d, vn, ve, vd, yaw], constant-velocity process with white-accel
 attitude yaw, depth, DVL velocity (body FRD, rotated by the estimated yaw), LOCAL_POSITION_NED when
 ArduSub has a position, and the commanded velocity as a weak prior. Every measurement is gated by its
 Mahalanobis distance (chi-square quantile of its size) and rejections are counted; a long run of
-rejections (divergence) re-initialises the filter. The pose is marked invalid, with a reason, when depth
+rejections of one input (divergence: N of its last 2N) re-initialises that part of the state. The pose is marked invalid, with a reason, when depth
 or yaw is missing for longer than their timeouts, the horizontal uncertainty is too large, or the
 state is not finite. Pure: every call carries its measurement time.
 """
@@ -12,6 +12,7 @@ state is not finite. Pure: every call carries its measurement time.
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
@@ -31,7 +32,7 @@ class PoseEkf:
         self._gates = {k: float(chi2.ppf(cfg.gate_probability, k)) for k in (1, 2, 3)}
         self.accepted: dict[str, int] = {}
         self.rejected: dict[str, int] = {}
-        self._consecutive_rejects = 0
+        self._recent: dict[str, deque[bool]] = {}  # per input: rejected? for its last 2N measurements
         self.roll = 0.0
         self.pitch = 0.0
         self.reset()
@@ -83,9 +84,9 @@ class PoseEkf:
             d2 = math.inf
         if gate and not (d2 <= self._gates[len(z)]):
             self.rejected[name] = self.rejected.get(name, 0) + 1
-            self._consecutive_rejects += 1
-            if self._consecutive_rejects > self.cfg.max_consecutive_rejects:
-                self.reset()  # diverged: start again from the next measurements
+            recent = self._note(name, True)
+            if sum(recent) >= self.cfg.divergence_rejects:
+                self._reinit(name)  # diverged from this input: take the next one as it is
             return False
         K = P @ H.T @ np.linalg.inv(S)
         self.kf.x = x + K @ y
@@ -93,8 +94,28 @@ class PoseEkf:
         self.kf.P = I_KH @ P @ I_KH.T + K @ R @ K.T  # Joseph form: stays symmetric positive definite
         self.kf.x[YAW, 0] = wrap_angle(float(self.kf.x[YAW, 0]))
         self.accepted[name] = self.accepted.get(name, 0) + 1
-        self._consecutive_rejects = 0
+        self._note(name, False)
         return True
+
+    def _note(self, name: str, rejected: bool) -> deque[bool]:
+        d = self._recent.setdefault(name, deque(maxlen=2 * self.cfg.divergence_rejects))
+        d.append(rejected)
+        return d
+
+    def _reinit(self, name: str) -> None:
+        self._recent.pop(name, None)
+        self.resets += 1
+        rows = {"depth": [D, VD], "yaw": [YAW], "position": [N, E], "dvl": [VN, VE, VD]}.get(name, list(range(7)))
+        for r in rows:
+            self.kf.P[r, :] = 0.0
+            self.kf.P[:, r] = 0.0
+            self.kf.P[r, r] = 100.0
+        if name == "depth":
+            self.have_depth = False
+        elif name == "yaw":
+            self.have_yaw = False
+        elif name == "position":
+            self.have_xy = False
 
     def update_depth(self, t_ns: int, depth_m: float) -> bool:
         if not math.isfinite(depth_m):

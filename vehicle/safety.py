@@ -25,6 +25,9 @@ Vec3 = tuple[float, float, float]
 IDLE, ACTIVE, HOLD, SURFACE, DISARM = "IDLE", "ACTIVE", "HOLD", "SURFACE", "DISARM"
 
 
+MAX_COORD_M = 1e6
+
+
 def _finite(v: tuple[float, ...] | None) -> bool:
     return v is not None and all(isinstance(x, (int, float)) and math.isfinite(x) for x in v)
 
@@ -58,7 +61,7 @@ def clamp_horizontal(n: float, e: float, poly: list[tuple[float, float]]) -> tup
     if point_in_polygon(n, e, poly):
         return n, e
     best = min((_nearest_on_segment(n, e, poly[i - 1], poly[i]) for i in range(len(poly))),
-               key=lambda q: (q[0] - n) ** 2 + (q[1] - e) ** 2)
+               key=lambda q: math.hypot(q[0] - n, q[1] - e))
     return best
 
 
@@ -85,8 +88,8 @@ def clamp_setpoint(sp: Setpoint, here: Vec3 | None, cfg: SafetyConfig, poly: lis
     vel = sp.velocity if _finite(sp.velocity) else None
     yaw = sp.yaw if sp.yaw is not None and math.isfinite(sp.yaw) else None
     rate = sp.yaw_rate if sp.yaw_rate is not None and math.isfinite(sp.yaw_rate) else None
-    if here is not None and not _finite(here):
-        here = None
+    if here is not None and not (_finite(here) and max(abs(v) for v in here) < MAX_COORD_M):
+        here = None  # a pose that is not finite or absurdly far is no pose
     if rate is not None:
         rate = max(-cfg.max_yaw_rate_rad_s, min(cfg.max_yaw_rate_rad_s, rate))
     if yaw is not None:
@@ -135,6 +138,7 @@ class SafetyCore:
         self.trouble_since_ns: int | None = None
         self.hold_point: tuple[Vec3, float] | None = None
         self.rejected = 0
+        self.auto = False  # the current HOLD/SURFACE/DISARM came from the ladder, not the operator
         self._transitions: list[tuple[str, str, str]] = []
 
     # --- inputs --------------------------------------------------------------------------------------
@@ -148,6 +152,7 @@ class SafetyCore:
 
     def command(self, name: str, now_ns: int, pose: NavState | None) -> str:
         """Operator commands: hold, surface, disarm latch; release and arm unlatch."""
+        self.auto = False
         if name == "hold":
             self._go(HOLD, "operator hold", pose)
             self.latched = True
@@ -187,9 +192,10 @@ class SafetyCore:
         trouble = ""
         if not link_up and armed:
             trouble = "link lost"
-        elif mission_silent and (self.state == ACTIVE or (self.state == HOLD and not self.latched)):
+        elif mission_silent and (self.state == ACTIVE or (self.auto and self.state in (HOLD, SURFACE))):
             trouble = "setpoint stale or mission silent"
         if trouble:
+            self.auto = self.auto or self.state in (IDLE, ACTIVE) or not self.latched
             if self.trouble_since_ns is None:
                 self.trouble_since_ns = now_ns
             dt = (now_ns - self.trouble_since_ns) / 1e9
