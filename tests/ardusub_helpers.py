@@ -40,8 +40,9 @@ def wait_until(pred: Callable[[], Any], timeout_s: float = 15.0, period_s: float
 
 def raw_gcs(port: int, sysid: int = 255, compid: int = 190):  # type: ignore[no-untyped-def]
     """A plain pymavlink peer listening where the emulator sends (udpin), like QGC."""
-    import vehicle.connection  # noqa: F401  (MAVLINK20)
     from pymavlink import mavutil
+
+    import vehicle.connection  # noqa: F401  (MAVLINK20)
 
     return mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=sysid, source_component=compid)
 

@@ -8,8 +8,13 @@ import sys
 
 
 def cli(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m vehicle", description=(
-        "The vehicle service: MAVLink link to ArduSub, pose EKF, safety (setpoint clamping, link-loss policy)."))
+    ap = argparse.ArgumentParser(
+        prog="python -m vehicle",
+        description=(
+            "The vehicle service: MAVLink link to ArduSub, pose EKF, safety "
+            "(setpoint clamping, link-loss policy)."
+        ),
+    )
     ap.add_argument("--profile", default=None, help="profile name or path (default: $AQUABEV_PROFILE or sim)")
     args = ap.parse_args(argv)
     if args.profile:

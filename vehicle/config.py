@@ -21,7 +21,9 @@ from vehicle import connection
 
 class SafetyConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     # Geofence in the world frame (NED, m): a polygon [[n, e], ...] if given, else the box.
-    geofence_box: list[float] = msgspec.field(default_factory=lambda: [-20.0, 20.0, -20.0, 20.0])  # n_min, n_max, e_min, e_max
+    geofence_box: list[float] = msgspec.field(
+        default_factory=lambda: [-20.0, 20.0, -20.0, 20.0]
+    )  # n_min, n_max, e_min, e_max
     geofence_polygon: list[list[float]] = []
     depth_min_m: float = 0.0
     depth_max_m: float = 5.0
@@ -34,15 +36,23 @@ class SafetyConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     disarm_after_s: float = 60.0  # ... to DISARM
 
     def __post_init__(self) -> None:
-        if len(self.geofence_box) != 4 or not (self.geofence_box[0] < self.geofence_box[1]
-                                               and self.geofence_box[2] < self.geofence_box[3]):
+        if len(self.geofence_box) != 4 or not (
+            self.geofence_box[0] < self.geofence_box[1] and self.geofence_box[2] < self.geofence_box[3]
+        ):
             raise ValueError("geofence_box: expected [n_min, n_max, e_min, e_max] with min < max")
-        if self.geofence_polygon and (len(self.geofence_polygon) < 3 or any(len(p) != 2 for p in self.geofence_polygon)):
+        if self.geofence_polygon and (
+            len(self.geofence_polygon) < 3 or any(len(p) != 2 for p in self.geofence_polygon)
+        ):
             raise ValueError("geofence_polygon: expected at least 3 [n, e] points")
         if not 0.0 <= self.depth_min_m <= self.depth_max_m:
             raise ValueError("depth_min_m: expected 0 <= depth_min_m <= depth_max_m")
-        for name in ("max_speed_h_m_s", "max_speed_v_m_s", "max_yaw_rate_rad_s", "velocity_lookahead_s",
-                     "setpoint_timeout_s"):
+        for name in (
+            "max_speed_h_m_s",
+            "max_speed_v_m_s",
+            "max_yaw_rate_rad_s",
+            "velocity_lookahead_s",
+            "setpoint_timeout_s",
+        ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: expected a positive number, found {v}")
@@ -99,10 +109,16 @@ class VehicleConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     command_retries: int = 4
     confirm_timeout_s: float = 2.5  # waiting for the heartbeat that confirms an arm or mode change
     rate_request_period_s: float = 10.0  # re-request message rates (another GCS may change them)
-    message_rates_hz: dict[str, float] = msgspec.field(default_factory=lambda: {
-        "ATTITUDE": 20.0, "LOCAL_POSITION_NED": 10.0, "SCALED_PRESSURE2": 5.0, "VFR_HUD": 5.0,
-        "SYS_STATUS": 2.0, "EKF_STATUS_REPORT": 2.0,
-    })
+    message_rates_hz: dict[str, float] = msgspec.field(
+        default_factory=lambda: {
+            "ATTITUDE": 20.0,
+            "LOCAL_POSITION_NED": 10.0,
+            "SCALED_PRESSURE2": 5.0,
+            "VFR_HUD": 5.0,
+            "SYS_STATUS": 2.0,
+            "EKF_STATUS_REPORT": 2.0,
+        }
+    )
     setpoint_period_s: float = 0.2  # re-send the GUIDED target; well under ArduSub's 3 s velocity timeout
     pilot_input_failsafe: bool = True  # the vehicle has FS_PILOT_INPUT on: stream neutral MANUAL_CONTROL
     manual_control_period_s: float = 0.1
@@ -125,9 +141,17 @@ class VehicleConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
         for f in ("source_component", "target_component"):
             if not 0 <= getattr(self, f) <= 255:
                 raise ValueError(f"{f}: expected 0-255, found {getattr(self, f)}")
-        for f in ("heartbeat_period_s", "link_timeout_s", "command_timeout_s", "confirm_timeout_s",
-                  "rate_request_period_s", "setpoint_period_s", "manual_control_period_s", "state_period_s",
-                  "pose_period_s"):
+        for f in (
+            "heartbeat_period_s",
+            "link_timeout_s",
+            "command_timeout_s",
+            "confirm_timeout_s",
+            "rate_request_period_s",
+            "setpoint_period_s",
+            "manual_control_period_s",
+            "state_period_s",
+            "pose_period_s",
+        ):
             v = getattr(self, f)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{f}: expected a positive number, found {v}")

@@ -14,7 +14,9 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")  # extension fields from the first packet (before mavutil import)
 
-_NET = re.compile(r"^(udpin|udpout|udp|udpbcast|tcp|tcpin):(?P<host>[A-Za-z0-9_.\-]+|\[[0-9a-fA-F:]+\]):(?P<port>\d{1,5})$")
+_NET = re.compile(
+    r"^(udpin|udpout|udp|udpbcast|tcp|tcpin):(?P<host>[A-Za-z0-9_.\-]+|\[[0-9a-fA-F:]+\]):(?P<port>\d{1,5})$"
+)
 _SERIAL = re.compile(r"^(?P<dev>(/dev/[^,\s]+)|(COM\d+))(,(?P<baud>\d+))?$")
 
 
@@ -62,8 +64,12 @@ def open_connection(conn: Connection, source_system: int, source_component: int)
         raise LinkOpenError(f"connection {conn.text!r}: serial device {conn.device} does not exist")
     try:
         return mavutil.mavlink_connection(
-            conn.device, baud=conn.baud, source_system=source_system, source_component=source_component,
-            dialect="ardupilotmega", autoreconnect=False,
+            conn.device,
+            baud=conn.baud,
+            source_system=source_system,
+            source_component=source_component,
+            dialect="ardupilotmega",
+            autoreconnect=False,
         )
     except Exception as e:  # pymavlink raises OSError, serial.SerialException, socket.error
         reason = getattr(e, "strerror", None) or str(e) or type(e).__name__

@@ -50,8 +50,12 @@ def parse_report(line: bytes | str) -> DvlVelocity | None:
         return None
     alt = obj.get("altitude")
     tov = obj.get("time_of_validity")
-    return DvlVelocity(v, fom, float(alt) if isinstance(alt, (int, float)) else None,
-                       int(tov) if isinstance(tov, int) else None)
+    return DvlVelocity(
+        v,
+        fom,
+        float(alt) if isinstance(alt, (int, float)) else None,
+        int(tov) if isinstance(tov, int) else None,
+    )
 
 
 class DvlClient:
@@ -74,7 +78,9 @@ class DvlClient:
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
-                with socket.create_connection((self.cfg.host, self.cfg.port), timeout=self.cfg.connect_timeout_s) as s:
+                with socket.create_connection(
+                    (self.cfg.host, self.cfg.port), timeout=self.cfg.connect_timeout_s
+                ) as s:
                     s.settimeout(0.5)
                     self.connected = True
                     self._read(s)

@@ -3,10 +3,10 @@
 State x = [n, e, d, vn, ve, vd, yaw], constant-velocity process with white-acceleration noise. Inputs:
 attitude yaw, depth, DVL velocity (body FRD, rotated by the estimated yaw), LOCAL_POSITION_NED when
 ArduSub has a position, and the commanded velocity as a weak prior. Every measurement is gated by its
-Mahalanobis distance (chi-square quantile of its size) and rejections are counted; a long run of
-rejections of one input (divergence: N of its last 2N) re-initialises that part of the state. The pose is marked invalid, with a reason, when depth
-or yaw is missing for longer than their timeouts, the horizontal uncertainty is too large, or the
-state is not finite. Pure: every call carries its measurement time.
+Mahalanobis distance (chi-square quantile of its size) and rejections are counted; when one input is
+rejected N times in its last 2N (divergence), that part of the state is re-initialised from it. The pose
+is marked invalid, with a reason, when depth or yaw is missing for longer than their timeouts, the
+horizontal uncertainty is too large, or the state is not finite. Pure: each call carries its own time.
 """
 
 from __future__ import annotations
@@ -59,20 +59,27 @@ class PoseEkf:
         dt = min(dt, 1.0)
         F = np.eye(7)
         F[N, VN] = F[E, VE] = F[D, VD] = dt
-        q = self.cfg.accel_noise_m_s2 ** 2
+        q = self.cfg.accel_noise_m_s2**2
         Q = np.zeros((7, 7))
         for p, v in ((N, VN), (E, VE), (D, VD)):
-            Q[p, p] = q * dt ** 4 / 4
-            Q[p, v] = Q[v, p] = q * dt ** 3 / 2
-            Q[v, v] = q * dt ** 2
+            Q[p, p] = q * dt**4 / 4
+            Q[p, v] = Q[v, p] = q * dt**3 / 2
+            Q[v, v] = q * dt**2
         Q[YAW, YAW] = (self.cfg.yaw_rate_noise_rad_s * dt) ** 2
         self.kf.predict(F=F, Q=Q)
         self.kf.x[YAW, 0] = wrap_angle(float(self.kf.x[YAW, 0]))
         self.t_ns = t_ns
 
     # --- updates --------------------------------------------------------------------------------------
-    def _update(self, name: str, z: np.ndarray, H: np.ndarray, R: np.ndarray, angle_row: int | None = None,
-                gate: bool = True) -> bool:
+    def _update(
+        self,
+        name: str,
+        z: np.ndarray,
+        H: np.ndarray,
+        R: np.ndarray,
+        angle_row: int | None = None,
+        gate: bool = True,
+    ) -> bool:
         x, P = self.kf.x, self.kf.P
         y = z - H @ x
         if angle_row is not None:
@@ -105,7 +112,9 @@ class PoseEkf:
     def _reinit(self, name: str) -> None:
         self._recent.pop(name, None)
         self.resets += 1
-        rows = {"depth": [D, VD], "yaw": [YAW], "position": [N, E], "dvl": [VN, VE, VD]}.get(name, list(range(7)))
+        rows = {"depth": [D, VD], "yaw": [YAW], "position": [N, E], "dvl": [VN, VE, VD]}.get(
+            name, list(range(7))
+        )
         for r in rows:
             self.kf.P[r, :] = 0.0
             self.kf.P[:, r] = 0.0
@@ -126,7 +135,9 @@ class PoseEkf:
         first = not self.have_depth
         if first:
             self.kf.x[D, 0] = depth_m
-        ok = self._update("depth", np.array([[depth_m]]), H, np.array([[self.cfg.depth_std_m ** 2]]), gate=not first)
+        ok = self._update(
+            "depth", np.array([[depth_m]]), H, np.array([[self.cfg.depth_std_m**2]]), gate=not first
+        )
         if ok:
             self.have_depth, self.last_depth_ns = True, t_ns
         return ok
@@ -141,9 +152,10 @@ class PoseEkf:
         first = not self.have_yaw
         if first:
             self.kf.x[YAW, 0] = yaw
-            self.kf.P[YAW, YAW] = self.cfg.yaw_std_rad ** 2
-        ok = self._update("yaw", np.array([[yaw]]), H, np.array([[self.cfg.yaw_std_rad ** 2]]), angle_row=0,
-                          gate=not first)
+            self.kf.P[YAW, YAW] = self.cfg.yaw_std_rad**2
+        ok = self._update(
+            "yaw", np.array([[yaw]]), H, np.array([[self.cfg.yaw_std_rad**2]]), angle_row=0, gate=not first
+        )
         if ok:
             self.have_yaw, self.last_yaw_ns = True, t_ns
         return ok
@@ -171,8 +183,9 @@ class PoseEkf:
         first = not self.have_xy
         if first:
             self.kf.x[N, 0], self.kf.x[E, 0] = n, e
-        ok = self._update("position", np.array([[n], [e]]), H, np.eye(2) * self.cfg.position_std_m ** 2,
-                          gate=not first)
+        ok = self._update(
+            "position", np.array([[n], [e]]), H, np.eye(2) * self.cfg.position_std_m**2, gate=not first
+        )
         if ok:
             self.have_xy = True
         return ok
@@ -184,8 +197,13 @@ class PoseEkf:
         self.predict(t_ns)
         H = np.zeros((3, 7))
         H[0, VN] = H[1, VE] = H[2, VD] = 1.0
-        return self._update("command", np.array(v_world, dtype=float).reshape(3, 1), H,
-                            np.eye(3) * self.cfg.command_velocity_std_m_s ** 2, gate=False)
+        return self._update(
+            "command",
+            np.array(v_world, dtype=float).reshape(3, 1),
+            H,
+            np.eye(3) * self.cfg.command_velocity_std_m_s**2,
+            gate=False,
+        )
 
     # --- output ---------------------------------------------------------------------------------------
     def validity(self, now_ns: int) -> tuple[bool, str]:
@@ -209,12 +227,16 @@ class PoseEkf:
         x = self.kf.x[:, 0].copy()
         if self.t_ns is not None and now_ns > self.t_ns:
             dt = min((now_ns - self.t_ns) / 1e9, 1.0)
-            x[N:D + 1] += x[VN:VD + 1] * dt
+            x[N : D + 1] += x[VN : VD + 1] * dt
         valid, reason = self.validity(now_ns)
         yaw = wrap_angle(float(x[YAW]))
         return NavState(
-            stamp_ns=now_ns, position=(float(x[N]), float(x[E]), float(x[D])),
+            stamp_ns=now_ns,
+            position=(float(x[N]), float(x[E]), float(x[D])),
             orientation=quat_from_euler(self.roll, self.pitch, yaw),
-            velocity=(float(x[VN]), float(x[VE]), float(x[VD])), yaw=yaw,
-            covariance=[float(v) for v in self.kf.P.reshape(-1)], valid=valid, reason=reason,
+            velocity=(float(x[VN]), float(x[VE]), float(x[VD])),
+            yaw=yaw,
+            covariance=[float(v) for v in self.kf.P.reshape(-1)],
+            valid=valid,
+            reason=reason,
         )

@@ -25,9 +25,18 @@ from vehicle.config import VehicleConfig
 
 CMD_ARM, CMD_SET_MODE, CMD_INTERVAL, CMD_REQUEST_MSG = 400, 176, 511, 512
 SET_MODE_MSG_ID = 11  # ArduSub acks the SET_MODE message with command = 11
-RESULTS = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
-           5: "IN_PROGRESS", 6: "CANCELLED", 7: "COMMAND_LONG_ONLY", 8: "COMMAND_INT_ONLY",
-           9: "UNSUPPORTED_MAV_FRAME"}
+RESULTS = {
+    0: "ACCEPTED",
+    1: "TEMPORARILY_REJECTED",
+    2: "DENIED",
+    3: "UNSUPPORTED",
+    4: "FAILED",
+    5: "IN_PROGRESS",
+    6: "CANCELLED",
+    7: "COMMAND_LONG_ONLY",
+    8: "COMMAND_INT_ONLY",
+    9: "UNSUPPORTED_MAV_FRAME",
+}
 ACCEPTED, TEMP_REJECTED, UNSUPPORTED, IN_PROGRESS = 0, 1, 3, 5
 MAV_FRAME_LOCAL_NED = 1
 MASK_POS_YAW = 0x9F8  # position + yaw (velocity, acceleration, yaw rate ignored)
@@ -119,7 +128,9 @@ class Link:
     # --- lifecycle -------------------------------------------------------------------------------
     def open(self) -> None:
         """Open the connection (raises connection.LinkOpenError) and start the link thread."""
-        self.conn = connection.open_connection(self.conn_spec, self.cfg.source_system, self.cfg.source_component)
+        self.conn = connection.open_connection(
+            self.conn_spec, self.cfg.source_system, self.cfg.source_component
+        )
         self._thread = threading.Thread(target=self._run, name="mavlink-link", daemon=True)
         self._thread.start()
 
@@ -154,19 +165,34 @@ class Link:
 
     # --- the service's API -------------------------------------------------------------------------
     def set_setpoint(self, sp: WireSetpoint | None) -> None:
-        """The target to stream in GUIDED (None: stop streaming). Sent at once, then every setpoint_period_s."""
+        """The target to stream in GUIDED (None: stop). Sent at once when it changes, then periodically."""
         old, self._setpoint = self._setpoint, sp
-        if sp is not None and (old is None or (old.position, old.velocity, old.yaw, old.yaw_rate) !=
-                               (sp.position, sp.velocity, sp.yaw, sp.yaw_rate)):
+        if sp is not None and (
+            old is None
+            or (old.position, old.velocity, old.yaw, old.yaw_rate)
+            != (sp.position, sp.velocity, sp.yaw, sp.yaw_rate)
+        ):
             self._setpoint_dirty = True
             self._wake()
 
-    def command(self, command: int, params: list[float], label: str = "",
-                confirm: Callable[[Link], bool] | None = None, urgent: bool = False,
-                as_set_mode_msg: bool = False) -> Future[str]:
+    def command(
+        self,
+        command: int,
+        params: list[float],
+        label: str = "",
+        confirm: Callable[[Link], bool] | None = None,
+        urgent: bool = False,
+        as_set_mode_msg: bool = False,
+    ) -> Future[str]:
         fut: Future[str] = Future()
-        c = _Command(command, (list(params) + [0.0] * 7)[:7], fut, label or f"command {command}", confirm,
-                     as_set_mode_msg)
+        c = _Command(
+            command,
+            (list(params) + [0.0] * 7)[:7],
+            fut,
+            label or f"command {command}",
+            confirm,
+            as_set_mode_msg,
+        )
         with self._cmd_lock:
             if urgent:
                 self._commands.appendleft(c)
@@ -176,29 +202,48 @@ class Link:
         return fut
 
     def arm(self, force: bool = False) -> Future[str]:
-        return self.command(CMD_ARM, [1.0, 21196.0 if force else 0.0], "arm",
-                            confirm=lambda lk: lk.hb.armed is True, urgent=True)
+        return self.command(
+            CMD_ARM,
+            [1.0, 21196.0 if force else 0.0],
+            "arm",
+            confirm=lambda lk: lk.hb.armed is True,
+            urgent=True,
+        )
 
     def disarm(self, force: bool = False) -> Future[str]:
-        return self.command(CMD_ARM, [0.0, 21196.0 if force else 0.0], "disarm",
-                            confirm=lambda lk: lk.hb.armed is False, urgent=True)
+        return self.command(
+            CMD_ARM,
+            [0.0, 21196.0 if force else 0.0],
+            "disarm",
+            confirm=lambda lk: lk.hb.armed is False,
+            urgent=True,
+        )
 
     def set_mode(self, mode: str | int) -> Future[str]:
         number = mode if isinstance(mode, int) else modes.number_of(mode)
-        return self.command(CMD_SET_MODE, [float(modes.CUSTOM_MODE_ENABLED), float(number)],
-                            f"mode {modes.name_of(number)}", confirm=lambda lk: lk.hb.mode == number, urgent=True)
+        return self.command(
+            CMD_SET_MODE,
+            [float(modes.CUSTOM_MODE_ENABLED), float(number)],
+            f"mode {modes.name_of(number)}",
+            confirm=lambda lk: lk.hb.mode == number,
+            urgent=True,
+        )
 
     def set_message_interval(self, message_id: int, rate_hz: float) -> Future[str]:
         interval = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
-        return self.command(CMD_INTERVAL, [float(message_id), interval, 0, 0, 0, 0, 0],
-                            f"message interval {message_id}")
+        return self.command(
+            CMD_INTERVAL, [float(message_id), interval, 0, 0, 0, 0, 0], f"message interval {message_id}"
+        )
 
     def request_message(self, message_id: int) -> Future[str]:
         return self.command(CMD_REQUEST_MSG, [float(message_id)], f"request message {message_id}")
 
     def request_param(self, name: str) -> None:
-        self._call(lambda: self.conn.mav.param_request_read_send(self.cfg.target_system, self.cfg.target_component,
-                                                                 name.encode(), -1))
+        self._call(
+            lambda: self.conn.mav.param_request_read_send(
+                self.cfg.target_system, self.cfg.target_component, name.encode(), -1
+            )
+        )
 
     def _call(self, fn: Callable[[], None]) -> None:
         with self._cmd_lock:
@@ -235,7 +280,9 @@ class Link:
             now = self.clock.now_ns()
             typ = msg.get_type()
             if typ != "BAD_DATA" and (msg.get_srcSystem(), msg.get_srcComponent()) == (
-                    self.cfg.target_system, self.cfg.target_component):
+                self.cfg.target_system,
+                self.cfg.target_component,
+            ):
                 if typ == "HEARTBEAT" and msg.type == modes.MAV_TYPE_SUBMARINE:
                     self.hb.armed = bool(msg.base_mode & modes.SAFETY_ARMED)
                     self.hb.mode = int(msg.custom_mode)
@@ -274,9 +321,15 @@ class Link:
             gcs = self.cfg.source_system == 255
             mav.heartbeat_send(6 if gcs else 18, 8, 0, 0, 4)  # GCS or ONBOARD_CONTROLLER, autopilot INVALID
             self.sent["HEARTBEAT"] = self.sent.get("HEARTBEAT", 0) + 1
-        if self.up and self.hb.stamp_ns is not None and now - self.hb.stamp_ns > self.cfg.link_timeout_s * 1e9:
+        if (
+            self.up
+            and self.hb.stamp_ns is not None
+            and now - self.hb.stamp_ns > self.cfg.link_timeout_s * 1e9
+        ):
             self.up = False
-            self.events.put(LinkEvent("lost", now, f"no autopilot heartbeat for {self.cfg.link_timeout_s:g} s"))
+            self.events.put(
+                LinkEvent("lost", now, f"no autopilot heartbeat for {self.cfg.link_timeout_s:g} s")
+            )
         if self.up and self._due("rates", self.cfg.rate_request_period_s, now):
             from vehicle.telemetry import MESSAGE_IDS
 
@@ -285,11 +338,16 @@ class Link:
             for p in ("BARO2_GND_PRESS", "BARO_SPEC_GRAV"):
                 mav.param_request_read_send(self.cfg.target_system, self.cfg.target_component, p.encode(), -1)
         if self.cfg.pilot_input_failsafe and self._due("manual", self.cfg.manual_control_period_s, now):
-            mav.manual_control_send(self.cfg.target_system, 0, 0, 500, 0, 0)  # neutral; z 500 is ArduSub's zero
+            mav.manual_control_send(
+                self.cfg.target_system, 0, 0, 500, 0, 0
+            )  # neutral; z 500 is ArduSub's zero
             self.sent["MANUAL_CONTROL"] = self.sent.get("MANUAL_CONTROL", 0) + 1
         sp = self._setpoint
-        if sp is not None and self.hb.mode == modes.BY_NAME["GUIDED"].number and (
-                self._setpoint_dirty or self._due("setpoint", self.cfg.setpoint_period_s, now)):
+        if (
+            sp is not None
+            and self.hb.mode == modes.BY_NAME["GUIDED"].number
+            and (self._setpoint_dirty or self._due("setpoint", self.cfg.setpoint_period_s, now))
+        ):
             self._setpoint_dirty = False
             self._next["setpoint"] = now + int(self.cfg.setpoint_period_s * 1e9)
             self._send_setpoint(sp)
@@ -298,9 +356,23 @@ class Link:
         p = sp.position or (0.0, 0.0, 0.0)
         v = sp.velocity or (0.0, 0.0, 0.0)
         self.conn.mav.set_position_target_local_ned_send(
-            self.clock.now_ns() // 1_000_000 % 2**32, self.cfg.target_system, self.cfg.target_component,
-            MAV_FRAME_LOCAL_NED, sp.type_mask(), p[0], p[1], p[2], v[0], v[1], v[2], 0.0, 0.0, 0.0,
-            sp.yaw or 0.0, sp.yaw_rate or 0.0)
+            self.clock.now_ns() // 1_000_000 % 2**32,
+            self.cfg.target_system,
+            self.cfg.target_component,
+            MAV_FRAME_LOCAL_NED,
+            sp.type_mask(),
+            p[0],
+            p[1],
+            p[2],
+            v[0],
+            v[1],
+            v[2],
+            0.0,
+            0.0,
+            0.0,
+            sp.yaw or 0.0,
+            sp.yaw_rate or 0.0,
+        )
         self.sent["SET_POSITION_TARGET_LOCAL_NED"] = self.sent.get("SET_POSITION_TARGET_LOCAL_NED", 0) + 1
         if self.on_setpoint_sent is not None:
             self.on_setpoint_sent(sp, time.perf_counter_ns())
@@ -311,8 +383,9 @@ class Link:
         if c.as_set_mode_msg:
             mav.set_mode_send(self.cfg.target_system, int(c.params[0]), int(c.params[1]))
         else:
-            mav.command_long_send(self.cfg.target_system, self.cfg.target_component, c.command,
-                                  min(c.tries, 255), *c.params)  # confirmation counts the retransmissions
+            mav.command_long_send(
+                self.cfg.target_system, self.cfg.target_component, c.command, min(c.tries, 255), *c.params
+            )  # confirmation counts the retransmissions
         c.tries += 1
         c.deadline = time.monotonic() + self.cfg.command_timeout_s
 
@@ -338,13 +411,21 @@ class Link:
             if c.confirm is not None and c.confirm(self):
                 self._finish(c, "ACCEPTED")
             elif now > c.confirm_deadline:
-                self._finish(c, None, f"{c.label}: acknowledged but not confirmed by the autopilot's heartbeat"
-                                      f" within {self.cfg.confirm_timeout_s:g} s")
+                self._finish(
+                    c,
+                    None,
+                    f"{c.label}: acknowledged but not confirmed by the autopilot's heartbeat"
+                    f" within {self.cfg.confirm_timeout_s:g} s",
+                )
             return
         if now > c.deadline:
             if c.tries >= self.cfg.command_retries:
-                self._finish(c, None, f"{c.label}: no COMMAND_ACK from {self.cfg.target_system}/"
-                                      f"{self.cfg.target_component} after {c.tries} tries")
+                self._finish(
+                    c,
+                    None,
+                    f"{c.label}: no COMMAND_ACK from {self.cfg.target_system}/"
+                    f"{self.cfg.target_component} after {c.tries} tries",
+                )
             else:
                 self._send_command(c)
 

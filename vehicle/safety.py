@@ -43,7 +43,9 @@ def point_in_polygon(n: float, e: float, poly: list[tuple[float, float]]) -> boo
     return inside
 
 
-def _nearest_on_segment(n: float, e: float, a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:
+def _nearest_on_segment(
+    n: float, e: float, a: tuple[float, float], b: tuple[float, float]
+) -> tuple[float, float]:
     dn, de = b[0] - a[0], b[1] - a[1]
     L = dn * dn + de * de
     t = 0.0 if L == 0 else max(0.0, min(1.0, ((n - a[0]) * dn + (e - a[1]) * de) / L))
@@ -60,8 +62,10 @@ def distance_outside(n: float, e: float, poly: list[tuple[float, float]]) -> flo
 def clamp_horizontal(n: float, e: float, poly: list[tuple[float, float]]) -> tuple[float, float]:
     if point_in_polygon(n, e, poly):
         return n, e
-    best = min((_nearest_on_segment(n, e, poly[i - 1], poly[i]) for i in range(len(poly))),
-               key=lambda q: math.hypot(q[0] - n, q[1] - e))
+    best = min(
+        (_nearest_on_segment(n, e, poly[i - 1], poly[i]) for i in range(len(poly))),
+        key=lambda q: math.hypot(q[0] - n, q[1] - e),
+    )
     return best
 
 
@@ -81,8 +85,9 @@ def clamp_velocity(v: Vec3, here: Vec3, cfg: SafetyConfig, poly: list[tuple[floa
     return vn, ve, vd
 
 
-def clamp_setpoint(sp: Setpoint, here: Vec3 | None, cfg: SafetyConfig, poly: list[tuple[float, float]],
-                   now_ns: int = 0) -> WireSetpoint | None:
+def clamp_setpoint(
+    sp: Setpoint, here: Vec3 | None, cfg: SafetyConfig, poly: list[tuple[float, float]], now_ns: int = 0
+) -> WireSetpoint | None:
     """The setpoint as it may go on the wire, or None if nothing safe remains of it."""
     pos = sp.position if _finite(sp.position) else None
     vel = sp.velocity if _finite(sp.velocity) else None
@@ -183,8 +188,11 @@ class SafetyCore:
 
     def _fresh(self, now_ns: int) -> bool:
         sp = self.latest
-        return (sp is not None and sp.valid_until_ns >= now_ns
-                and now_ns - self.latest_rx_ns <= self.cfg.setpoint_timeout_s * 1e9)
+        return (
+            sp is not None
+            and sp.valid_until_ns >= now_ns
+            and now_ns - self.latest_rx_ns <= self.cfg.setpoint_timeout_s * 1e9
+        )
 
     def tick(self, now_ns: int, link_up: bool, armed: bool, pose: NavState | None) -> Decision:
         fresh = self._fresh(now_ns)

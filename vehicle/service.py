@@ -31,12 +31,15 @@ RECONCILE_PERIOD_S = 1.0
 
 
 class VehicleService(Service):
-    def __init__(self, link: Link | None = None, bus: Bus | None = None, clock: Clock | None = None,
-                 config: Any = None):
+    def __init__(
+        self, link: Link | None = None, bus: Bus | None = None, clock: Clock | None = None, config: Any = None
+    ):
         super().__init__("vehicle", bus, clock, config)
         self.vcfg: VehicleConfig = self.profile.vehicle or VehicleConfig()
         v = self.vcfg
-        self.decoder = TelemetryDecoder(v.target_system, v.target_component, v.surface_pressure_pa, v.baro_spec_grav)
+        self.decoder = TelemetryDecoder(
+            v.target_system, v.target_component, v.surface_pressure_pa, v.baro_spec_grav
+        )
         self.ekf = PoseEkf(v.ekf)
         self.safety = SafetyCore(v.safety)
         if link is None:
@@ -91,7 +94,9 @@ class VehicleService(Service):
                     rep = self.dvl.reports.get_nowait()
                 except queue.Empty:
                     break
-                self.ekf.update_dvl(self.clock.now_ns(), rep.velocity, max(rep.fom, self.vcfg.ekf.dvl_std_m_s))
+                self.ekf.update_dvl(
+                    self.clock.now_ns(), rep.velocity, max(rep.fom, self.vcfg.ekf.dvl_std_m_s)
+                )
 
     def _on_mavlink(self, msg: Any, t: int) -> None:
         typ = msg.get_type()
@@ -145,6 +150,7 @@ class VehicleService(Service):
         def done(f: Future[str]) -> None:
             if f.exception() is not None:
                 self.last_error = f"{what}: {f.exception()}"
+
         return done
 
     # --- queryables -----------------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""Telemetry decoder: pymavlink messages from ArduSub → `VehicleState` (pure: time comes in with each message).
+"""Telemetry decoder: pymavlink messages from ArduSub → `VehicleState` (pure: time comes with each message).
 
 Armed state and mode come only from the autopilot's heartbeat (target sysid/compid, type SUBMARINE):
 BlueOS's 1/194 heartbeat has base_mode 128 and ground stations' have custom_mode 0, and neither decides
@@ -11,11 +11,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from pymavlink.dialects.v20 import ardupilotmega as _mav  # noqa: E402,I001
+
 from bus.messages import LinkStats, VehicleState
 from vehicle import connection as _connection  # noqa: F401  (MAVLINK20 before pymavlink)
 from vehicle import modes
-
-from pymavlink.dialects.v20 import ardupilotmega as _mav  # noqa: E402,I001
 
 MESSAGE_IDS: dict[str, int] = {cls.msgname: mid for mid, cls in _mav.mavlink_map.items()}
 DEFAULT_SURFACE_PA = 101325.0
@@ -48,8 +48,13 @@ class LocalPosition:
 
 
 class TelemetryDecoder:
-    def __init__(self, target_system: int = 1, target_component: int = 1,
-                 surface_pressure_pa: float | None = None, baro_spec_grav: float | None = None):
+    def __init__(
+        self,
+        target_system: int = 1,
+        target_component: int = 1,
+        surface_pressure_pa: float | None = None,
+        baro_spec_grav: float | None = None,
+    ):
         self.target = (target_system, target_component)
         self.cfg_surface_pa = surface_pressure_pa
         self.cfg_spec_grav = baro_spec_grav
@@ -149,8 +154,9 @@ class TelemetryDecoder:
             self.depth_m, self.depth_source, self.depth_stamp_ns = -float(msg.alt), "VFR_HUD", t_ns
 
     def _on_local_position_ned(self, msg: Any, t_ns: int) -> None:
-        self.local = LocalPosition(t_ns, (float(msg.x), float(msg.y), float(msg.z)),
-                                   (float(msg.vx), float(msg.vy), float(msg.vz)))
+        self.local = LocalPosition(
+            t_ns, (float(msg.x), float(msg.y), float(msg.z)), (float(msg.vx), float(msg.vy), float(msg.vz))
+        )
 
     def _on_ekf_status_report(self, msg: Any, t_ns: int) -> None:
         f = int(msg.flags)
@@ -183,12 +189,28 @@ class TelemetryDecoder:
 
     def state(self, now_ns: int, link_up: bool) -> VehicleState:
         att = self.attitude
-        fs = sorted(self.failsafes | ({"critical"} if self.system_status == 5 and not self.failsafes else set()))
+        fs = sorted(
+            self.failsafes | ({"critical"} if self.system_status == 5 and not self.failsafes else set())
+        )
         return VehicleState(
-            stamp_ns=now_ns, armed=self.armed, mode=self.mode, depth_m=self.depth_m, depth_source=self.depth_source,
-            roll=att.roll if att else 0.0, pitch=att.pitch if att else 0.0, yaw=att.yaw if att else 0.0,
-            battery_v=self.battery_v, battery_pct=self.battery_pct, leak=self.leak, failsafe=fs,
+            stamp_ns=now_ns,
+            armed=self.armed,
+            mode=self.mode,
+            depth_m=self.depth_m,
+            depth_source=self.depth_source,
+            roll=att.roll if att else 0.0,
+            pitch=att.pitch if att else 0.0,
+            yaw=att.yaw if att else 0.0,
+            battery_v=self.battery_v,
+            battery_pct=self.battery_pct,
+            leak=self.leak,
+            failsafe=fs,
             status_text=self.status_text,
-            link=LinkStats(up=link_up, packets=self.packets, lost=self.lost, bad_crc=self.bad_crc,
-                           heartbeat_age_s=self.heartbeat_age_s(now_ns)),
+            link=LinkStats(
+                up=link_up,
+                packets=self.packets,
+                lost=self.lost,
+                bad_crc=self.bad_crc,
+                heartbeat_age_s=self.heartbeat_age_s(now_ns),
+            ),
         )

@@ -29,9 +29,14 @@ class TlogSummary:
 
     def to_json(self) -> dict[str, Any]:
         return {
-            "path": self.path, "duration_s": round(self.duration_s, 3), "messages": self.messages,
-            "modes": self.modes, "armed_transitions": self.armed_transitions, "bad_packets": self.bad_packets,
-            "lost_packets": self.lost_packets, "rates_hz": self.rates_hz,
+            "path": self.path,
+            "duration_s": round(self.duration_s, 3),
+            "messages": self.messages,
+            "modes": self.modes,
+            "armed_transitions": self.armed_transitions,
+            "bad_packets": self.bad_packets,
+            "lost_packets": self.lost_packets,
+            "rates_hz": self.rates_hz,
             "depth_range_m": list(self.depth_range_m) if self.depth_range_m else None,
         }
 
@@ -63,7 +68,10 @@ def summarise(path: str | os.PathLike[str], target_system: int = 1, target_compo
                 elif ev.startswith("mode ") and (not out.modes or out.modes[-1] != ev[5:]):
                     out.modes.append(ev[5:])
             typ = msg.get_type()
-            if typ != "BAD_DATA" and (msg.get_srcSystem(), msg.get_srcComponent()) == (target_system, target_component):
+            if typ != "BAD_DATA" and (msg.get_srcSystem(), msg.get_srcComponent()) == (
+                target_system,
+                target_component,
+            ):
                 times.setdefault(typ, []).append(t)
                 if typ in ("SCALED_PRESSURE2", "VFR_HUD") and dec.depth_m is not None:
                     dmin, dmax = min(dmin, dec.depth_m), max(dmax, dec.depth_m)
@@ -77,7 +85,10 @@ def summarise(path: str | os.PathLike[str], target_system: int = 1, target_compo
     out.duration_s = last_t - first_t
     out.bad_packets = dec.bad_crc
     out.lost_packets = dec.lost
-    out.rates_hz = {k: round((len(v) - 1) / (v[-1] - v[0]), 3) for k, v in sorted(times.items())
-                    if len(v) > 1 and v[-1] > v[0]}
+    out.rates_hz = {
+        k: round((len(v) - 1) / (v[-1] - v[0]), 3)
+        for k, v in sorted(times.items())
+        if len(v) > 1 and v[-1] > v[0]
+    }
     out.depth_range_m = (round(dmin, 3), round(dmax, 3)) if dmin <= dmax else None
     return out

@@ -9,12 +9,18 @@ import json
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("vehicle", help="vehicle tools (MAVLink logs)")
     s = p.add_subparsers(dest="vehicle_cmd", required=True, metavar="SUBCOMMAND")
-    i = s.add_parser("inspect", help="summarise a QGroundControl/BlueOS .tlog",
-                     description="Decode a .tlog: duration, the autopilot's mode and armed transitions, message "
-                                 "rates per type, bad-CRC packets and the depth range.")
+    i = s.add_parser(
+        "inspect",
+        help="summarise a QGroundControl/BlueOS .tlog",
+        description="Decode a .tlog: duration, the autopilot's mode and armed transitions, message "
+        "rates per type, bad-CRC packets and the depth range.",
+    )
     i.add_argument("tlog", help="path to a .tlog file")
-    i.add_argument("--json", action="store_true",
-                   help="print one JSON object (duration_s, modes, armed_transitions, bad_packets, rates_hz, ...)")
+    i.add_argument(
+        "--json",
+        action="store_true",
+        help="print one JSON object (duration_s, modes, armed_transitions, bad_packets, rates_hz, ...)",
+    )
     i.add_argument("--sysid", type=int, default=1, help="autopilot system id (default 1)")
     i.add_argument("--compid", type=int, default=1, help="autopilot component id (default 1)")
     i.set_defaults(func=inspect)

@@ -13,6 +13,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402,I001
+
 from sim_shim.ardusub import modes as M
 from sim_shim.ardusub import params as P
 from sim_shim.ardusub import telemetry
@@ -20,10 +22,8 @@ from sim_shim.ardusub.controllers import Controller, GuidedTarget
 from sim_shim.ardusub.endpoint import Endpoint
 from sim_shim.ardusub.faults import FaultConfig, FaultInjector
 from sim_shim.ardusub.streams import Streams
-from sim_shim.vehicle_model import KinematicModel, VehicleModel
+from sim_shim.vehicle_model import Command6, KinematicModel, VehicleModel
 from vehicle import connection as _connection  # noqa: F401  (sets MAVLINK20 before pymavlink loads)
-
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402,I001
 
 ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 CMD_ARM, CMD_SET_MODE, CMD_INTERVAL, CMD_REQUEST_MSG = 400, 176, 511, 512
@@ -47,8 +47,9 @@ class EmulatorConfig:
 
 
 class ArduSubEmulator:
-    def __init__(self, connections: list[str], model: VehicleModel | None = None,
-                 config: EmulatorConfig | None = None):
+    def __init__(
+        self, connections: list[str], model: VehicleModel | None = None, config: EmulatorConfig | None = None
+    ):
         self.cfg = config or EmulatorConfig()
         self.model: VehicleModel = model if model is not None else KinematicModel()
         self.model.reset(self.cfg.start_position, self.cfg.start_yaw)
@@ -75,7 +76,7 @@ class ArduSubEmulator:
         self.fs_pilot = False
         self.fs_gcs = False
         self._gcs_text_s = -1e9
-        self.command6 = (0.0,) * 6
+        self.command6: Command6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self.next_hb_s = 0.0
         self.statustexts: list[str] = []  # everything sent, for tests and logs
         self.rx_counts: dict[str, int] = {}
@@ -142,13 +143,16 @@ class ArduSubEmulator:
         self._last_ns = now_ns
         self._failsafes(t)
         self.ctrl.expire(t)
-        self.command6 = self.ctrl.command(self, t) if self.armed else (0.0,) * 6
+        self.command6 = self.ctrl.command(self, t) if self.armed else (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         if dt > 0:
-            self.model.step(min(dt, 0.2), self.command6)  # type: ignore[arg-type]
+            self.model.step(min(dt, 0.2), self.command6)
         if t >= self.next_hb_s:
             self.next_hb_s = t + 1.0
-            self.send(self.mav.heartbeat_encode(12, 3, M.base_mode(self.mode, self.armed), self.mode,
-                                                self.system_status(), 3))
+            self.send(
+                self.mav.heartbeat_encode(
+                    12, 3, M.base_mode(self.mode, self.armed), self.mode, self.system_status(), 3
+                )
+            )
         for name in self.streams.due(t):
             for m in telemetry.build(self, name):
                 self.send(m)
@@ -159,29 +163,39 @@ class ArduSubEmulator:
 
     # --- failsafes -------------------------------------------------------------------------------
     def _failsafes(self, t: float) -> None:
-        if self.cfg.pilot_failsafe and self.param("FS_PILOT_INPUT") > 0:
-            if t - self.last_pilot_s > self.param("FS_PILOT_TIMEOUT"):
-                if not self.fs_pilot:
-                    self.fs_pilot = True
-                    self.pilot = (0.0, 0.0, 0.0, 0.0)
-                    if self.last_pilot_s > -1e8:  # not the boot state: a real loss
-                        self.text(SEV_CRITICAL, "Lost manual control")
-                        if self.param("FS_PILOT_INPUT") == 2 and self.armed:
-                            self.disarm("pilot input failsafe")
-        if self.param("FS_GCS_ENABLE") > 0 and self.gcs_seen and self.armed:
-            if t - self.last_gcs_s > self.param("FS_GCS_TIMEOUT"):
-                if t - self._gcs_text_s >= 30.0:
-                    self._gcs_text_s = t
-                    self.text(SEV_CRITICAL, f"MYGCS: {int(self.param('SYSID_MYGCS'))}, heartbeat lost")
-                if not self.fs_gcs:
-                    self.fs_gcs = True
-                    action = int(self.param("FS_GCS_ENABLE"))
-                    if action == 2:
-                        self.disarm("GCS failsafe")
-                    elif action == 3 and not self.set_mode(M.ALT_HOLD)[0]:
-                        self.disarm("GCS failsafe")
-                    elif action == 4 and not self.set_mode(M.SURFACE)[0]:
-                        self.disarm("GCS failsafe")
+        self._pilot_failsafe(t)
+        self._gcs_failsafe(t)
+
+    def _pilot_failsafe(self, t: float) -> None:
+        if not self.cfg.pilot_failsafe or self.param("FS_PILOT_INPUT") <= 0 or self.fs_pilot:
+            return
+        if t - self.last_pilot_s <= self.param("FS_PILOT_TIMEOUT"):
+            return
+        self.fs_pilot = True  # latched: acts once per loss
+        self.pilot = (0.0, 0.0, 0.0, 0.0)
+        if self.last_pilot_s > -1e8:  # not the boot state: a real loss
+            self.text(SEV_CRITICAL, "Lost manual control")
+            if self.param("FS_PILOT_INPUT") == 2 and self.armed:
+                self.disarm("pilot input failsafe")
+
+    def _gcs_failsafe(self, t: float) -> None:
+        if self.param("FS_GCS_ENABLE") <= 0 or not self.gcs_seen or not self.armed:
+            return
+        if t - self.last_gcs_s <= self.param("FS_GCS_TIMEOUT"):
+            return
+        if t - self._gcs_text_s >= 30.0:
+            self._gcs_text_s = t
+            self.text(SEV_CRITICAL, f"MYGCS: {int(self.param('SYSID_MYGCS'))}, heartbeat lost")
+        if self.fs_gcs:
+            return
+        self.fs_gcs = True
+        action = int(self.param("FS_GCS_ENABLE"))
+        if (
+            action == 2
+            or (action == 3 and not self.set_mode(M.ALT_HOLD)[0])
+            or (action == 4 and not self.set_mode(M.SURFACE)[0])
+        ):
+            self.disarm("GCS failsafe")
 
     def text(self, severity: int, s: str) -> None:
         self.statustexts.append(s)
@@ -193,8 +207,11 @@ class ArduSubEmulator:
             self.armed = True
             if not self.ever_armed and self.position_ok():
                 self.send(self.mav.gps_global_origin_encode(ORIGIN_LAT, ORIGIN_LON, 0, self.now_ns // 1000))
-                self.send(self.mav.home_position_encode(ORIGIN_LAT, ORIGIN_LON, 0, 0, 0, 0, [1, 0, 0, 0],
-                                                        0, 0, 0, self.now_ns // 1000))
+                self.send(
+                    self.mav.home_position_encode(
+                        ORIGIN_LAT, ORIGIN_LON, 0, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0, self.now_ns // 1000
+                    )
+                )
             self.ever_armed = True
             self.ctrl.on_mode(self, self.mode)
 
@@ -222,7 +239,11 @@ class ArduSubEmulator:
     def _ack(self, msg: Any, command: int, result: int) -> None:
         self._sending_ack = True
         try:
-            self.send(self.mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+            self.send(
+                self.mav.command_ack_encode(
+                    command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+                )
+            )
         finally:
             self._sending_ack = False
 
@@ -234,70 +255,106 @@ class ArduSubEmulator:
     def _is_gcs(self, msg: Any) -> bool:
         return bool(msg.get_srcSystem() == int(self.param("SYSID_MYGCS")))
 
+    # messages addressed to a target: anything for another system or component is not ours
+    _TARGETED = frozenset(
+        {
+            "COMMAND_LONG",
+            "COMMAND_INT",
+            "SET_POSITION_TARGET_LOCAL_NED",
+            "REQUEST_DATA_STREAM",
+            "PARAM_REQUEST_LIST",
+            "PARAM_REQUEST_READ",
+            "PARAM_SET",
+            "RC_CHANNELS_OVERRIDE",
+        }
+    )
+
     def handle(self, msg: Any) -> None:
         typ = msg.get_type()
         self.rx_counts[typ] = self.rx_counts.get(typ, 0) + 1
-        t = self.t_s
-        if typ == "HEARTBEAT":
-            if self._is_gcs(msg):
-                self.gcs_seen, self.last_gcs_s = True, t
-                self.fs_gcs = False
-        elif typ == "MANUAL_CONTROL":
-            if self._is_gcs(msg) and msg.target == 1:  # anything else is dropped silently, as ArduSub does
-                g = self.param("JS_GAIN_DEFAULT")
-                self.pilot = (msg.x / 1000.0 * g, msg.y / 1000.0 * g, -(msg.z - 500) / 500.0 * g, msg.r / 1000.0 * g)
-                self.last_pilot_s = self.last_gcs_s = t
-                self.gcs_seen, self.fs_pilot, self.fs_gcs = True, False, False
-        elif typ == "RC_CHANNELS_OVERRIDE":
-            if self._is_gcs(msg) and self._for_me(msg):
-                def ch(v: int, old: float) -> float:
-                    return old if v in (0, 65535) else max(-1.0, min(1.0, (v - 1500) / 400.0))
-                f, lat, th, yaw = self.pilot
-                self.pilot = (ch(msg.chan5_raw, f), ch(msg.chan6_raw, lat), -ch(msg.chan3_raw, -th), ch(msg.chan4_raw, yaw))
-                self.last_pilot_s = t
-                self.fs_pilot = False
-        elif typ in ("COMMAND_LONG", "COMMAND_INT"):
-            if self._for_me(msg):
-                self._command(msg)
-        elif typ == "SET_MODE":
-            if msg.target_system == 1:
-                if not msg.base_mode & 1:
-                    self._ack(msg, 11, UNSUPPORTED)
-                    return
-                ok, why = self.set_mode(int(msg.custom_mode))
-                if not ok:
-                    self.text(SEV_WARNING, why)
-                self._ack(msg, 11, ACCEPTED if ok else FAILED)  # ArduSub acks SET_MODE with the message id
-        elif typ == "SET_POSITION_TARGET_LOCAL_NED":
-            if self._for_me(msg):
-                self._position_target(msg, t)
-        elif typ == "REQUEST_DATA_STREAM":
-            if self._for_me(msg):
-                self.streams.request_stream(msg.req_stream_id, msg.req_message_rate, bool(msg.start_stop))
-        elif typ == "PARAM_REQUEST_LIST":
-            if self._for_me(msg):
-                self.text(SEV_INFO, "ArduSub V4.1.1 (aquabev emulator)")
-                self.text(SEV_INFO, "Frame: VECTORED_6DOF")
-                for i, (k, v) in enumerate(self.params.items()):
-                    self._param_value(k, v, i)
-        elif typ == "PARAM_REQUEST_READ":
-            if self._for_me(msg):
-                names = list(self.params)
-                pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
-                name = names[msg.param_index] if 0 <= msg.param_index < len(names) else pid.rstrip("\x00")
-                if name in self.params:
-                    self._param_value(name, self.params[name], names.index(name))
-        elif typ == "PARAM_SET":
-            if self._for_me(msg):
-                pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
-                name = pid.rstrip("\x00")
-                if name in self.params:
-                    self.params[name] = float(msg.param_value)
-                    self._param_value(name, self.params[name], list(self.params).index(name))
+        if typ in self._TARGETED and not self._for_me(msg):
+            return
+        fn = getattr(self, f"_on_{typ.lower()}", None)
+        if fn is not None:
+            fn(msg, self.t_s)
+
+    def _on_heartbeat(self, msg: Any, t: float) -> None:
+        if self._is_gcs(msg):
+            self.gcs_seen, self.last_gcs_s = True, t
+            self.fs_gcs = False
+
+    def _on_manual_control(self, msg: Any, t: float) -> None:
+        if not (self._is_gcs(msg) and msg.target == 1):
+            return  # dropped silently, as ArduSub does
+        g = self.param("JS_GAIN_DEFAULT")
+        # z is 0..1000 with 500 neutral (ArduSub departs from the spec); vertical is down-positive
+        self.pilot = (msg.x / 1000.0 * g, msg.y / 1000.0 * g, -(msg.z - 500) / 500.0 * g, msg.r / 1000.0 * g)
+        self.last_pilot_s = self.last_gcs_s = t
+        self.gcs_seen, self.fs_pilot, self.fs_gcs = True, False, False
+
+    def _on_rc_channels_override(self, msg: Any, t: float) -> None:
+        if not self._is_gcs(msg):
+            return
+
+        def ch(v: int, old: float) -> float:  # 65535: unchanged, 0: release
+            return old if v in (0, 65535) else max(-1.0, min(1.0, (v - 1500) / 400.0))
+
+        f, lat, th, yaw = self.pilot
+        self.pilot = (
+            ch(msg.chan5_raw, f),
+            ch(msg.chan6_raw, lat),
+            -ch(msg.chan3_raw, -th),
+            ch(msg.chan4_raw, yaw),
+        )
+        self.last_pilot_s = t
+        self.fs_pilot = False
+
+    def _on_command_long(self, msg: Any, t: float) -> None:
+        self._command(msg)
+
+    _on_command_int = _on_command_long
+
+    def _on_set_mode(self, msg: Any, t: float) -> None:
+        if msg.target_system != 1:
+            return
+        if not msg.base_mode & 1:
+            self._ack(msg, 11, UNSUPPORTED)
+            return
+        ok, why = self.set_mode(int(msg.custom_mode))
+        if not ok:
+            self.text(SEV_WARNING, why)
+        self._ack(msg, 11, ACCEPTED if ok else FAILED)  # ArduSub acks SET_MODE with the message id
+
+    def _on_set_position_target_local_ned(self, msg: Any, t: float) -> None:
+        self._position_target(msg, t)
+
+    def _on_request_data_stream(self, msg: Any, t: float) -> None:
+        self.streams.request_stream(msg.req_stream_id, msg.req_message_rate, bool(msg.start_stop))
+
+    def _on_param_request_list(self, msg: Any, t: float) -> None:
+        self.text(SEV_INFO, "ArduSub V4.1.1 (aquabev emulator)")
+        self.text(SEV_INFO, "Frame: VECTORED_6DOF")
+        for i, (k, v) in enumerate(self.params.items()):
+            self._param_value(k, v, i)
+
+    def _on_param_request_read(self, msg: Any, t: float) -> None:
+        names = list(self.params)
+        name = names[msg.param_index] if 0 <= msg.param_index < len(names) else _param_id(msg)
+        if name in self.params:
+            self._param_value(name, self.params[name], names.index(name))
+
+    def _on_param_set(self, msg: Any, t: float) -> None:
+        name = _param_id(msg)
+        if name in self.params:
+            self.params[name] = float(msg.param_value)
+            self._param_value(name, self.params[name], list(self.params).index(name))
 
     def _param_value(self, name: str, value: float, index: int) -> None:
-        self.send(self.mav.param_value_encode(name.encode(), float(value), P.MAV_PARAM_TYPE_REAL32,
-                                              len(self.params), index))
+        self.send(
+            self.mav.param_value_encode(
+                name.encode(), float(value), P.MAV_PARAM_TYPE_REAL32, len(self.params), index
+            )
+        )
 
     def _command(self, msg: Any) -> None:
         cmd = int(msg.command)
@@ -325,9 +382,25 @@ class ArduSubEmulator:
         elif cmd == CMD_REQUEST_MSG:
             if int(p1) == 148:
                 self._ack(msg, cmd, ACCEPTED)
-                self.send(self.mav.autopilot_version_encode(
-                    31207 | 8192, 0x04010180, 0, 0, 0, b"aquabev\x00", b"\x00" * 8, b"\x00" * 8, 0, 0, 1, b"\x00" * 18))
-            elif int(p1) == 0 or (int(p1) in self.streams.names and self.streams.names[int(p1)] in telemetry_names()):
+                self.send(
+                    self.mav.autopilot_version_encode(
+                        31207 | 8192,
+                        0x04010180,
+                        0,
+                        0,
+                        0,
+                        b"aquabev\x00",
+                        b"\x00" * 8,
+                        b"\x00" * 8,
+                        0,
+                        0,
+                        1,
+                        b"\x00" * 18,
+                    )
+                )
+            elif int(p1) == 0 or (
+                int(p1) in self.streams.names and self.streams.names[int(p1)] in telemetry_names()
+            ):
                 self._ack(msg, cmd, ACCEPTED)
                 for m in telemetry.build(self, self.streams.names.get(int(p1), "HEARTBEAT")):
                     self.send(m)
@@ -360,6 +433,11 @@ class ArduSubEmulator:
         yaw = None if mask & YAW_IGNORE else float(msg.yaw) + (yaw_now if frame == 9 else 0.0)
         yaw_rate = None if mask & YAW_RATE_IGNORE else float(msg.yaw_rate)
         self.ctrl.guided = GuidedTarget(pos if use_pos else None, vel if use_vel else None, yaw, yaw_rate, t)
+
+
+def _param_id(msg: Any) -> str:
+    pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+    return str(pid).rstrip("\x00")
 
 
 def telemetry_names() -> set[str]:

@@ -9,35 +9,78 @@ import threading
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--mavlink", action="append", metavar="CONN", required=True,
-                   help="endpoint, as pymavlink writes it (udpin:127.0.0.1:14550, udpout:HOST:PORT, tcpin:...);"
-                        " repeat for several endpoints, like BlueOS's router")
-    p.add_argument("--no-position", action="store_true",
-                   help="no position source: GUIDED, POSHOLD and AUTO are refused (position_ok() false)")
-    p.add_argument("--no-pilot-failsafe", action="store_true",
-                   help="mimic SITL: no pilot-input failsafe (real ArduSub disarms 3 s after MANUAL_CONTROL stops)")
-    p.add_argument("--no-depth", action="store_true", help="no depth sensor (ALT_HOLD refused, no SCALED_PRESSURE2)")
-    p.add_argument("--start", nargs=3, type=float, metavar=("N", "E", "D"), default=(0.0, 0.0, 0.0),
-                   help="start position in the world frame (NED, m)")
-    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
-                   help="override an autopilot parameter, e.g. FS_GCS_ENABLE=4")
+    p.add_argument(
+        "--mavlink",
+        action="append",
+        metavar="CONN",
+        required=True,
+        help="endpoint, as pymavlink writes it (udpin:127.0.0.1:14550, udpout:HOST:PORT, tcpin:...);"
+        " repeat for several endpoints, like BlueOS's router",
+    )
+    p.add_argument(
+        "--no-position",
+        action="store_true",
+        help="no position source: GUIDED, POSHOLD and AUTO are refused (position_ok() false)",
+    )
+    p.add_argument(
+        "--no-pilot-failsafe",
+        action="store_true",
+        help="mimic SITL: no pilot-input failsafe (real ArduSub disarms 3 s after MANUAL_CONTROL stops)",
+    )
+    p.add_argument(
+        "--no-depth", action="store_true", help="no depth sensor (ALT_HOLD refused, no SCALED_PRESSURE2)"
+    )
+    p.add_argument(
+        "--start",
+        nargs=3,
+        type=float,
+        metavar=("N", "E", "D"),
+        default=(0.0, 0.0, 0.0),
+        help="start position in the world frame (NED, m)",
+    )
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override an autopilot parameter, e.g. FS_GCS_ENABLE=4",
+    )
     p.add_argument("--loop-hz", type=float, default=50.0, help="main loop rate (default 50)")
     f = p.add_argument_group("fault injection")
-    f.add_argument("--drop", type=float, default=0.0, metavar="FRACTION", help="drop this fraction of packets")
-    f.add_argument("--delay", type=float, default=0.0, metavar="S", help="delay outgoing packets by S seconds")
-    f.add_argument("--delay-fraction", type=float, default=0.0, metavar="FRACTION",
-                   help="fraction of outgoing packets delayed (default: all, when --delay is set)")
-    f.add_argument("--corrupt", type=float, default=0.0, metavar="FRACTION",
-                   help="corrupt this fraction of outgoing packets (bad CRC at the receiver)")
-    f.add_argument("--cut-at", type=float, default=None, metavar="S", help="cut the link S seconds after start")
+    f.add_argument(
+        "--drop", type=float, default=0.0, metavar="FRACTION", help="drop this fraction of packets"
+    )
+    f.add_argument(
+        "--delay", type=float, default=0.0, metavar="S", help="delay outgoing packets by S seconds"
+    )
+    f.add_argument(
+        "--delay-fraction",
+        type=float,
+        default=0.0,
+        metavar="FRACTION",
+        help="fraction of outgoing packets delayed (default: all, when --delay is set)",
+    )
+    f.add_argument(
+        "--corrupt",
+        type=float,
+        default=0.0,
+        metavar="FRACTION",
+        help="corrupt this fraction of outgoing packets (bad CRC at the receiver)",
+    )
+    f.add_argument(
+        "--cut-at", type=float, default=None, metavar="S", help="cut the link S seconds after start"
+    )
     f.add_argument("--cut-for", type=float, default=0.0, metavar="S", help="length of the cut (s)")
     f.add_argument("--drop-first-ack", action="store_true", help="drop the first COMMAND_ACK")
     f.add_argument("--seed", type=int, default=0, help="random seed for the faults")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("ardusub", help="ArduSub emulator: autopilot 1/1 over real MAVLink",
-                       description="Run the ArduSub emulator (autopilot 1/1, MAVLink2) with a kinematic model.")
+    p = sub.add_parser(
+        "ardusub",
+        help="ArduSub emulator: autopilot 1/1 over real MAVLink",
+        description="Run the ArduSub emulator (autopilot 1/1, MAVLink2) with a kinematic model.",
+    )
     add_arguments(p)
     p.set_defaults(func=lambda a: run_args(a))
 
@@ -55,12 +98,24 @@ def _config(args: argparse.Namespace):  # type: ignore[no-untyped-def]
             raise ValueError(f"--param {item!r}: expected NAME=NUMBER") from None
         if not sep or not name.strip():
             raise ValueError(f"--param {item!r}: expected NAME=NUMBER")
-    faults = FaultConfig(drop=args.drop, delay_s=args.delay, delay_fraction=args.delay_fraction,
-                         corrupt=args.corrupt, cut_at_s=args.cut_at, cut_for_s=args.cut_for,
-                         drop_first_ack=args.drop_first_ack, seed=args.seed)
-    return EmulatorConfig(position_source=not args.no_position, pilot_failsafe=not args.no_pilot_failsafe,
-                          depth_sensor=not args.no_depth, start_position=tuple(args.start), params=params,
-                          faults=faults)
+    faults = FaultConfig(
+        drop=args.drop,
+        delay_s=args.delay,
+        delay_fraction=args.delay_fraction,
+        corrupt=args.corrupt,
+        cut_at_s=args.cut_at,
+        cut_for_s=args.cut_for,
+        drop_first_ack=args.drop_first_ack,
+        seed=args.seed,
+    )
+    return EmulatorConfig(
+        position_source=not args.no_position,
+        pilot_failsafe=not args.no_pilot_failsafe,
+        depth_sensor=not args.no_depth,
+        start_position=tuple(args.start),
+        params=params,
+        faults=faults,
+    )
 
 
 def run_args(args: argparse.Namespace) -> int:

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 from bus.frames import euler_from_quat, wrap_angle
 from sim_shim.ardusub import modes as M
+from sim_shim.vehicle_model import Command6
 
 if TYPE_CHECKING:
     from sim_shim.ardusub.autopilot import ArduSubEmulator
@@ -55,7 +56,7 @@ class Controller:
             g.velocity = (0.0, 0.0, 0.0)
             g.yaw_rate = 0.0 if g.yaw_rate is not None else None
 
-    def command(self, emu: ArduSubEmulator, t: float) -> tuple[float, ...]:
+    def command(self, emu: ArduSubEmulator, t: float) -> Command6:
         st = emu.model.state()
         yaw = euler_from_quat(st.orientation)[2]
         pf, pl, pv, pyaw = emu.pilot
@@ -74,14 +75,32 @@ class Controller:
             return (pf, pl, vert, 0.0, 0.0, pyaw)
         if mode == M.GUIDED and self.guided is not None:
             g = self.guided
-            return self._track(st.position_ned, st.velocity_ned, yaw, g.position, g.velocity, g.yaw, g.yaw_rate,
-                               emu.param("WPNAV_SPEED") / 100.0, pyaw)
+            return self._track(
+                st.position_ned,
+                st.velocity_ned,
+                yaw,
+                g.position,
+                g.velocity,
+                g.yaw,
+                g.yaw_rate,
+                emu.param("WPNAV_SPEED") / 100.0,
+                pyaw,
+            )
         if mode in (M.POSHOLD, 3, 7, M.GUIDED):
             if any(abs(v) > 0.02 for v in (pf, pl)):
                 self.hold_pos = st.position_ned
-            return self._track(st.position_ned, st.velocity_ned, yaw, self.hold_pos, None, self.hold_yaw, None,
-                               emu.param("WPNAV_SPEED") / 100.0, pyaw)
-        return (0.0,) * 6
+            return self._track(
+                st.position_ned,
+                st.velocity_ned,
+                yaw,
+                self.hold_pos,
+                None,
+                self.hold_yaw,
+                None,
+                emu.param("WPNAV_SPEED") / 100.0,
+                pyaw,
+            )
+        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
     @staticmethod
     def _vertical(target: float, z: float, vz: float, v_ff: float | None) -> float:
@@ -89,9 +108,18 @@ class Controller:
         vd = max(-0.5, min(0.5, vd))
         return _clip((vd + KP_VEL * (vd - vz)) / FULL_SPEED[2])
 
-    def _track(self, pos: tuple[float, float, float], vel: tuple[float, float, float], yaw: float,
-               p_t: tuple[float, float, float] | None, v_t: tuple[float, float, float] | None,
-               yaw_t: float | None, yaw_rate_t: float | None, speed: float, pilot_yaw: float) -> tuple[float, ...]:
+    def _track(
+        self,
+        pos: tuple[float, float, float],
+        vel: tuple[float, float, float],
+        yaw: float,
+        p_t: tuple[float, float, float] | None,
+        v_t: tuple[float, float, float] | None,
+        yaw_t: float | None,
+        yaw_rate_t: float | None,
+        speed: float,
+        pilot_yaw: float,
+    ) -> Command6:
         vn, ve, vd = v_t if v_t is not None else (0.0, 0.0, 0.0)
         if p_t is not None:
             vn += KP_POS * (p_t[0] - pos[0])
@@ -113,4 +141,11 @@ class Controller:
             r = KP_YAW * wrap_angle(yaw_t - yaw)
         else:
             r = 0.0
-        return (_clip(fwd / FULL_SPEED[0]), _clip(lat / FULL_SPEED[1]), _clip(vd / FULL_SPEED[2]), 0.0, 0.0, _clip(r))
+        return (
+            _clip(fwd / FULL_SPEED[0]),
+            _clip(lat / FULL_SPEED[1]),
+            _clip(vd / FULL_SPEED[2]),
+            0.0,
+            0.0,
+            _clip(r),
+        )

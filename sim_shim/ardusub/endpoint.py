@@ -26,7 +26,9 @@ class Endpoint:
         return self.conn_spec.text
 
     def fileno(self) -> int:
-        return int(self.conn.fd) if getattr(self.conn, "fd", None) is not None else int(self.conn.port.fileno())
+        return (
+            int(self.conn.fd) if getattr(self.conn, "fd", None) is not None else int(self.conn.port.fileno())
+        )
 
     def receive(self, now_s: float) -> list[Any]:
         """All messages waiting on this endpoint (non-blocking)."""

@@ -34,8 +34,9 @@ class EmulatorThread:
     def __init__(self, emu: ArduSubEmulator, loop_hz: float = 50.0):
         self.emu = emu
         self.stop_event = threading.Event()
-        self.thread = threading.Thread(target=run, args=(emu, self.stop_event, loop_hz), daemon=True,
-                                       name="ardusub-emulator")
+        self.thread = threading.Thread(
+            target=run, args=(emu, self.stop_event, loop_hz), daemon=True, name="ardusub-emulator"
+        )
 
     def __enter__(self) -> ArduSubEmulator:
         self.thread.start()

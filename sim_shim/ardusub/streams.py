@@ -9,8 +9,19 @@ from __future__ import annotations
 # group name, REQUEST_DATA_STREAM id, parameter holding its default rate, messages
 GROUPS: dict[str, tuple[int, str, tuple[str, ...]]] = {
     "RAW_SENS": (1, "SR0_RAW_SENS", ("RAW_IMU", "SCALED_PRESSURE", "SCALED_PRESSURE2")),
-    "EXT_STAT": (2, "SR0_EXT_STAT", ("SYS_STATUS", "POWER_STATUS", "MEMINFO", "MISSION_CURRENT", "GPS_RAW_INT",
-                                     "NAV_CONTROLLER_OUTPUT", "NAMED_VALUE_FLOAT")),
+    "EXT_STAT": (
+        2,
+        "SR0_EXT_STAT",
+        (
+            "SYS_STATUS",
+            "POWER_STATUS",
+            "MEMINFO",
+            "MISSION_CURRENT",
+            "GPS_RAW_INT",
+            "NAV_CONTROLLER_OUTPUT",
+            "NAMED_VALUE_FLOAT",
+        ),
+    ),
     "RC_CHAN": (3, "SR0_RC_CHAN", ("SERVO_OUTPUT_RAW", "RC_CHANNELS")),
     "POSITION": (6, "SR0_POSITION", ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")),
     "EXTRA1": (10, "SR0_EXTRA1", ("ATTITUDE", "AHRS2")),

@@ -46,17 +46,32 @@ def build(emu: ArduSubEmulator, name: str) -> list[Any]:
         return [mav.local_position_ned_encode(t_ms, x, y, depth, vx, vy, vd)]
     if name == "GLOBAL_POSITION_INT":
         lat, lon = emu.latlon() if pos_ok else (0, 0)
-        return [mav.global_position_int_encode(t_ms, lat, lon, int(-depth * 1000), int(-depth * 1000),
-                                               int(vn * 100), int(ve * 100), int(vd * 100),
-                                               int(math.degrees(yaw) % 360 * 100))]
+        return [
+            mav.global_position_int_encode(
+                t_ms,
+                lat,
+                lon,
+                int(-depth * 1000),
+                int(-depth * 1000),
+                int(vn * 100),
+                int(ve * 100),
+                int(vd * 100),
+                int(math.degrees(yaw) % 360 * 100),
+            )
+        ]
     if name == "EKF_STATUS_REPORT":
         flags = EKF_ATT | EKF_VEL_V | EKF_POS_V
-        flags |= (EKF_VEL_H | EKF_POS_REL | EKF_POS_ABS | EKF_PRED_REL | EKF_PRED_ABS) if pos_ok else EKF_CONST_POS
+        flags |= (
+            (EKF_VEL_H | EKF_POS_REL | EKF_POS_ABS | EKF_PRED_REL | EKF_PRED_ABS) if pos_ok else EKF_CONST_POS
+        )
         return [mav.ekf_status_report_encode(flags, 0.05, 0.05 if pos_ok else 1.0, 0.02, 0.03, 0.0, 0.0)]
     if name == "SYS_STATUS":
         ext = 0 if not emu.leak else 0  # leak shows through STATUSTEXT; extended bits unused by 4.1
-        return [mav.sys_status_encode(0x1, 0x1, 0x1, 200, int(emu.cfg.battery_v * 1000), 420, -1,
-                                      0, 0, 0, 0, 0, 0, ext, ext, ext)]
+        return [
+            mav.sys_status_encode(
+                0x1, 0x1, 0x1, 200, int(emu.cfg.battery_v * 1000), 420, -1, 0, 0, 0, 0, 0, 0, ext, ext, ext
+            )
+        ]
     if name == "BATTERY_STATUS":
         cells = [int(emu.cfg.battery_v * 1000)] + [65535] * 9
         return [mav.battery_status_encode(0, 0, 0, 32767, cells, 420, -1, -1, -1, 0, 0, [0, 0, 0, 0], 0, 0)]
@@ -70,13 +85,18 @@ def build(emu: ArduSubEmulator, name: str) -> list[Any]:
         return [mav.mission_current_encode(0, 0, 0, 0)]
     if name == "GPS_RAW_INT":
         lat, lon = emu.latlon() if pos_ok else (0, 0)
-        return [mav.gps_raw_int_encode(emu.now_ns // 1000, 3 if pos_ok else 0, lat, lon, 0, 65535, 65535,
-                                       0, 0, 0, 0, 0, 0, 0, 0, 0)]
+        return [
+            mav.gps_raw_int_encode(
+                emu.now_ns // 1000, 3 if pos_ok else 0, lat, lon, 0, 65535, 65535, 0, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+        ]
     if name == "NAV_CONTROLLER_OUTPUT":
         return [mav.nav_controller_output_encode(0.0, 0.0, 0, 0, 0, 0.0, 0.0, 0.0)]
     if name == "NAMED_VALUE_FLOAT":
         vals = {"PilotGain": emu.param("JS_GAIN_DEFAULT")}
-        return [mav.named_value_float_encode(t_ms, nm.encode(), float(vals.get(nm, 0.0))) for nm in NAMED_VALUES]
+        return [
+            mav.named_value_float_encode(t_ms, nm.encode(), float(vals.get(nm, 0.0))) for nm in NAMED_VALUES
+        ]
     if name == "RAW_IMU":
         return [mav.raw_imu_encode(emu.now_ns // 1000, 0, 0, -1000, 0, 0, 0, 0, 0, 0, 0, 0)]
     if name == "SERVO_OUTPUT_RAW":

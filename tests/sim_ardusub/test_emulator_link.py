@@ -42,8 +42,9 @@ def test_link_arm_guided_position_and_velocity_setpoints_move_the_vehicle(pair):
     assert link.set_mode("GUIDED").result(10) == "ACCEPTED"
     assert emu.mode_name == "GUIDED"
     link.set_setpoint(WireSetpoint(position=(1.5, -1.0, 0.8), yaw=0.5))
-    assert wait_until(lambda: math.dist(emu.model.state().position_ned, (1.5, -1.0, 0.8)) < 0.15, 30), \
+    assert wait_until(lambda: math.dist(emu.model.state().position_ned, (1.5, -1.0, 0.8)) < 0.15, 30), (
         emu.model.state()
+    )
     link.set_setpoint(WireSetpoint(velocity=(0.0, 0.3, 0.0), yaw_rate=0.0))
     e0 = emu.model.state().position_ned[1]
     assert wait_until(lambda: emu.model.state().position_ned[1] > e0 + 0.5, 30)

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import time
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: I001
+
 from bus.clock import ManualClock
 from sim_shim.ardusub.autopilot import ArduSubEmulator, EmulatorConfig
 from tests.ardusub_helpers import free_udp_port, vehicle_config
 from vehicle import connection as _c  # noqa: F401
 from vehicle.link import Link
-
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: I001
 
 T0 = 1_700_000_000 * 10**9
 
@@ -106,7 +106,11 @@ def test_manual_control_from_gcs_moves_the_vehicle_and_z_500_is_neutral():
 def test_guided_velocity_target_times_out_after_3_s():
     emu, clock = _armed_with_pilot(EmulatorConfig(pilot_failsafe=False))
     assert emu.set_mode(4)[0]
-    emu.handle(_msg(emu.mav.set_position_target_local_ned_encode(0, 1, 1, 1, 0xDC7, 0, 0, 0, 0.4, 0, 0, 0, 0, 0, 0, 0)))
+    emu.handle(
+        _msg(
+            emu.mav.set_position_target_local_ned_encode(0, 1, 1, 1, 0xDC7, 0, 0, 0, 0.4, 0, 0, 0, 0, 0, 0, 0)
+        )
+    )
     _run(emu, clock, 2.5)
     assert emu.model.state().velocity_ned[0] > 0.3
     _run(emu, clock, 2.5)
@@ -118,13 +122,19 @@ def test_position_target_type_mask_groups_and_frames():
     assert emu.set_mode(4)[0]
     mav = emu.mav
     # z-only "position" (x, y bits set) ignores the whole group: nothing is accepted
-    emu.handle(_msg(mav.set_position_target_local_ned_encode(0, 1, 1, 1, 0xDFB, 0, 0, 2.0, 0, 0, 0, 0, 0, 0, 0, 0)))
+    emu.handle(
+        _msg(mav.set_position_target_local_ned_encode(0, 1, 1, 1, 0xDFB, 0, 0, 2.0, 0, 0, 0, 0, 0, 0, 0, 0))
+    )
     # an unsupported frame (GLOBAL = 0) is dropped
-    emu.handle(_msg(mav.set_position_target_local_ned_encode(0, 1, 1, 0, 0xDF8, 3, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)))
+    emu.handle(
+        _msg(mav.set_position_target_local_ned_encode(0, 1, 1, 0, 0xDF8, 3, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+    )
     _run(emu, clock, 3.0)
     assert max(abs(v) for v in emu.model.state().position_ned) < 0.05
     # BODY_OFFSET_NED (9): an offset from here, rotated by yaw
-    emu.handle(_msg(mav.set_position_target_local_ned_encode(0, 1, 1, 9, 0xDF8, 1.0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)))
+    emu.handle(
+        _msg(mav.set_position_target_local_ned_encode(0, 1, 1, 9, 0xDF8, 1.0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+    )
     _run(emu, clock, 8.0)
     n, e, d = emu.model.state().position_ned
     assert abs(n - 1.0) < 0.1 and abs(e) < 0.1 and abs(d) < 0.1

@@ -31,8 +31,10 @@ def _pump(emu: ArduSubEmulator, gcs, seconds: float, counts: dict[str, int]) -> 
 def test_corrupted_packets_fail_crc_at_the_receiver_and_a_cut_silences_the_link():
     port = free_udp_port()
     gcs = raw_gcs(port)
-    emu = ArduSubEmulator([f"udpout:127.0.0.1:{port}"],
-                          config=EmulatorConfig(faults=FaultConfig(corrupt=0.2, cut_at_s=4.0, cut_for_s=3.0, seed=3)))
+    emu = ArduSubEmulator(
+        [f"udpout:127.0.0.1:{port}"],
+        config=EmulatorConfig(faults=FaultConfig(corrupt=0.2, cut_at_s=4.0, cut_for_s=3.0, seed=3)),
+    )
     counts: dict[str, int] = {}
     _pump(emu, gcs, 4.0, counts)
     assert counts.get("BAD_DATA", 0) > 0 and emu.faults.corrupted > 0
@@ -80,8 +82,14 @@ def test_bad_connection_string_exits_2_with_one_line():
 
 
 def test_unreachable_serial_device_exits_2():
-    r = subprocess.run([sys.executable, "-m", "sim_shim.ardusub", "--mavlink", "/dev/ttyNOSUCH9,57600"],
-                       cwd=REPO, env=child_env(), capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "sim_shim.ardusub", "--mavlink", "/dev/ttyNOSUCH9,57600"],
+        cwd=REPO,
+        env=child_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2
     assert "/dev/ttyNOSUCH9" in r.stderr and "does not exist" in r.stderr and "Traceback" not in r.stderr
 
@@ -89,6 +97,15 @@ def test_unreachable_serial_device_exits_2():
 def test_help_lists_fault_flags():
     r = run_cli("sim", "ardusub", "--help", timeout=60)
     assert r.returncode == 0
-    for flag in ("--mavlink", "--drop", "--delay", "--corrupt", "--cut-at", "--cut-for", "--drop-first-ack",
-                 "--no-position", "--no-pilot-failsafe"):
+    for flag in (
+        "--mavlink",
+        "--drop",
+        "--delay",
+        "--corrupt",
+        "--cut-at",
+        "--cut-for",
+        "--drop-first-ack",
+        "--no-position",
+        "--no-pilot-failsafe",
+    ):
         assert flag in r.stdout

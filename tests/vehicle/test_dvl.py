@@ -12,12 +12,25 @@ from tests.ardusub_helpers import wait_until
 from vehicle.config import DvlConfig
 from vehicle.dvl import DvlClient, DvlReportError, parse_report
 
-VELOCITY = {"time": 106.3, "vx": 0.12, "vy": -0.03, "vz": 0.01, "fom": 0.002,
-            "covariance": [[1e-5, 0, 0], [0, 1e-5, 0], [0, 0, 1e-5]], "altitude": 1.2,
-            "transducers": [{"id": i, "velocity": 0.1, "distance": 1.2, "rssi": -30, "nsd": -90, "beam_valid": True}
-                            for i in range(4)],
-            "velocity_valid": True, "status": 0, "time_of_validity": 1700000000000000,
-            "time_of_transmission": 1700000000010000, "format": "json_v3.3", "type": "velocity"}
+VELOCITY = {
+    "time": 106.3,
+    "vx": 0.12,
+    "vy": -0.03,
+    "vz": 0.01,
+    "fom": 0.002,
+    "covariance": [[1e-5, 0, 0], [0, 1e-5, 0], [0, 0, 1e-5]],
+    "altitude": 1.2,
+    "transducers": [
+        {"id": i, "velocity": 0.1, "distance": 1.2, "rssi": -30, "nsd": -90, "beam_valid": True}
+        for i in range(4)
+    ],
+    "velocity_valid": True,
+    "status": 0,
+    "time_of_validity": 1700000000000000,
+    "time_of_transmission": 1700000000010000,
+    "format": "json_v3.3",
+    "type": "velocity",
+}
 
 
 def test_parse_velocity_and_ignore_others():

@@ -20,8 +20,14 @@ def _truth(t: float) -> tuple[np.ndarray, np.ndarray, float]:
     return p, v, yaw
 
 
-def _run(ekf: PoseEkf, seconds: float, rng: np.random.Generator, outliers: bool = False,
-         depth_until: float | None = None, position: bool = True) -> list[float]:
+def _run(
+    ekf: PoseEkf,
+    seconds: float,
+    rng: np.random.Generator,
+    outliers: bool = False,
+    depth_until: float | None = None,
+    position: bool = True,
+) -> list[float]:
     errs = []
     for k in range(int(seconds * 20)):  # 20 Hz attitude, 5 Hz depth and DVL, 2 Hz position
         t = k / 20
@@ -35,8 +41,11 @@ def _run(ekf: PoseEkf, seconds: float, rng: np.random.Generator, outliers: bool 
             ekf.update_depth(t_ns, z)
         if k % 4 == 2:
             c, s = math.cos(yaw), math.sin(yaw)
-            vb = (c * v[0] + s * v[1] + rng.normal(0, 0.02), -s * v[0] + c * v[1] + rng.normal(0, 0.02),
-                  v[2] + rng.normal(0, 0.02))
+            vb = (
+                c * v[0] + s * v[1] + rng.normal(0, 0.02),
+                -s * v[0] + c * v[1] + rng.normal(0, 0.02),
+                v[2] + rng.normal(0, 0.02),
+            )
             if outliers and k % 40 == 2:
                 vb = (vb[0] + 3.0, vb[1] - 3.0, vb[2])
             ekf.update_dvl(t_ns, vb)

@@ -11,10 +11,17 @@ from bus.messages import NavState, Setpoint
 from vehicle.config import SafetyConfig
 from vehicle.safety import ACTIVE, DISARM, HOLD, IDLE, SURFACE, SafetyCore, clamp_setpoint, distance_outside
 
-BOX = SafetyConfig(geofence_box=[-5.0, 5.0, -3.0, 3.0], depth_min_m=0.5, depth_max_m=4.0,
-                   max_speed_h_m_s=0.4, max_speed_v_m_s=0.2, max_yaw_rate_rad_s=0.5)
-POLY = SafetyConfig(geofence_polygon=[[0, 0], [10, 0], [10, 10], [5, 4], [0, 10]], depth_max_m=3.0,
-                    max_speed_h_m_s=0.5)
+BOX = SafetyConfig(
+    geofence_box=[-5.0, 5.0, -3.0, 3.0],
+    depth_min_m=0.5,
+    depth_max_m=4.0,
+    max_speed_h_m_s=0.4,
+    max_speed_v_m_s=0.2,
+    max_yaw_rate_rad_s=0.5,
+)
+POLY = SafetyConfig(
+    geofence_polygon=[[0, 0], [10, 0], [10, 10], [5, 4], [0, 10]], depth_max_m=3.0, max_speed_h_m_s=0.5
+)
 EPS = 1e-6
 
 anything = st.floats(allow_nan=True, allow_infinity=True, width=64)
@@ -49,7 +56,13 @@ def _check(cfg: SafetyConfig, sp: Setpoint, here) -> None:  # type: ignore[no-un
 
 
 @settings(max_examples=400, deadline=None)
-@given(pos=maybe_vec, vel=maybe_vec, yaw=st.one_of(st.none(), wild), rate=st.one_of(st.none(), wild), here=here_st)
+@given(
+    pos=maybe_vec,
+    vel=maybe_vec,
+    yaw=st.one_of(st.none(), wild),
+    rate=st.one_of(st.none(), wild),
+    here=here_st,
+)
 def test_clamped_setpoint_never_leaves_fence_depth_band_or_speed_limits(pos, vel, yaw, rate, here):
     sp = Setpoint(stamp_ns=0, valid_until_ns=1, position=pos, velocity=vel, yaw=yaw, yaw_rate=rate)
     _check(BOX, sp, here)
@@ -65,7 +78,10 @@ def test_position_carrot_respects_speed_times_lookahead(pos, here):
         return
     assert out.position is not None
     # from inside the fence the carrot stays within speed x lookahead of here
-    if distance_outside(here[0], here[1], BOX.polygon()) == 0 and BOX.depth_min_m <= here[2] <= BOX.depth_max_m:
+    if (
+        distance_outside(here[0], here[1], BOX.polygon()) == 0
+        and BOX.depth_min_m <= here[2] <= BOX.depth_max_m
+    ):
         assert math.hypot(out.position[0] - here[0], out.position[1] - here[1]) <= 0.4 + EPS
         assert abs(out.position[2] - here[2]) <= 0.2 + EPS
 

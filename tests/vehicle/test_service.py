@@ -63,7 +63,9 @@ def _stream(bus: Bus, seconds: float, **kw: Any) -> None:
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         now = time.time_ns()
-        bus.publish("cmd/setpoint", Setpoint(stamp_ns=now, valid_until_ns=now + 500_000_000, source="test", **kw))
+        bus.publish(
+            "cmd/setpoint", Setpoint(stamp_ns=now, valid_until_ns=now + 500_000_000, source="test", **kw)
+        )
         time.sleep(0.1)
 
 
@@ -85,8 +87,9 @@ def test_abort_hold_surface_disarm_with_no_mission_process(rig_factory):
 
 
 def test_setpoints_over_zenoh_move_the_vehicle_and_stay_in_the_fence(rig_factory):
-    rig = rig_factory(safety=SafetyConfig(geofence_box=[-1.0, 1.0, -1.0, 1.0], depth_max_m=1.5,
-                                          max_speed_h_m_s=0.5))
+    rig = rig_factory(
+        safety=SafetyConfig(geofence_box=[-1.0, 1.0, -1.0, 1.0], depth_max_m=1.5, max_speed_h_m_s=0.5)
+    )
     assert rig.bus.query("vehicle/cmd/arm", {}, timeout_s=10)["ok"]
     _stream(rig.bus, 8.0, position=(5.0, 0.0, 3.0), yaw=0.0)  # far outside the fence and too deep
     n, e, d = rig.emu.model.state().position_ned
@@ -106,8 +109,11 @@ def test_guided_refused_without_position_is_a_clear_error_reply(rig_factory):
 
 def test_link_cut_reports_link_lost_and_applies_hold_then_surface(rig_factory):
     # pilot failsafe off in the emulator: a 4 s cut would otherwise disarm it at 3 s, before we act
-    rig = rig_factory(EmulatorConfig(pilot_failsafe=False), link_timeout_s=1.0,
-                      safety=SafetyConfig(surface_after_s=1.5, disarm_after_s=60.0))
+    rig = rig_factory(
+        EmulatorConfig(pilot_failsafe=False),
+        link_timeout_s=1.0,
+        safety=SafetyConfig(surface_after_s=1.5, disarm_after_s=60.0),
+    )
     assert rig.bus.query("vehicle/cmd/arm", {}, timeout_s=10)["ok"]
     rig.emu.faults.cut(rig.emu.t_s, 4.0)
     t_cut = time.monotonic()

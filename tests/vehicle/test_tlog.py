@@ -26,7 +26,10 @@ def summary():  # type: ignore[no-untyped-def]
 def test_manual_mode_one_arm_one_disarm(summary):
     assert summary.modes == ["MANUAL"]
     assert [t["armed"] for t in summary.armed_transitions] == [True, False]
-    assert 206 < summary.armed_transitions[0]["t_s"] < 207.5 and 222 < summary.armed_transitions[1]["t_s"] < 223.5
+    assert (
+        206 < summary.armed_transitions[0]["t_s"] < 207.5
+        and 222 < summary.armed_transitions[1]["t_s"] < 223.5
+    )
 
 
 def test_attitude_near_20_hz_and_heartbeat_1_hz(summary):
