@@ -10,6 +10,9 @@ from typing import Any
 
 from vehicle.telemetry import TelemetryDecoder
 
+MIN_STREAM_MESSAGES = 5
+MIN_STREAM_SPAN_S = 2.0
+
 
 class TlogError(ValueError):
     pass
@@ -24,6 +27,7 @@ class TlogSummary:
     armed_transitions: list[dict[str, Any]] = field(default_factory=list)
     bad_packets: int = 0
     rates_hz: dict[str, float] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)
     depth_range_m: tuple[float, float] | None = None
     lost_packets: int = 0
 
@@ -85,10 +89,12 @@ def summarise(path: str | os.PathLike[str], target_system: int = 1, target_compo
     out.duration_s = last_t - first_t
     out.bad_packets = dec.bad_crc
     out.lost_packets = dec.lost
+    # a rate means something for a stream; one-offs (ACKs, AUTOPILOT_VERSION) only get a count
     out.rates_hz = {
         k: round((len(v) - 1) / (v[-1] - v[0]), 3)
         for k, v in sorted(times.items())
-        if len(v) > 1 and v[-1] > v[0]
+        if len(v) >= MIN_STREAM_MESSAGES and v[-1] - v[0] >= MIN_STREAM_SPAN_S
     }
+    out.counts = {k: len(v) for k, v in sorted(times.items())}
     out.depth_range_m = (round(dmin, 3), round(dmax, 3)) if dmin <= dmax else None
     return out
