@@ -12,6 +12,7 @@ from sim_shim.ardusub.autopilot import ArduSubEmulator, EmulatorConfig
 from sim_shim.ardusub.faults import FaultConfig
 from sim_shim.ardusub.runner import EmulatorThread
 from tests.ardusub_helpers import free_udp_port, raw_gcs, recv, vehicle_config, wait_until
+from vehicle.config import VehicleConfig
 from vehicle.link import CommandError, Link, WireSetpoint
 
 
@@ -140,3 +141,24 @@ def test_manual_control_gated_by_gcs_sysid():
         assert emu.pilot == (0.0, 0.0, 0.0, 0.0)  # dropped silently
         assert math.dist(emu.model.state().position_ned, (0, 0, 0)) < 0.01
     other.close()
+
+
+def test_reversed_direction_and_several_endpoints_like_blueos_router():
+    """Emulator as a udpin server (answers every peer) plus a udpout endpoint; our link on each."""
+    p_server, p_client = free_udp_port(), free_udp_port()
+    emu = ArduSubEmulator([f"udpin:127.0.0.1:{p_server}", f"udpout:127.0.0.1:{p_client}"])
+    with EmulatorThread(emu):
+        a = Link(VehicleConfig(connection=f"udpout:127.0.0.1:{p_server}"), WallClock())
+        b = Link(
+            vehicle_config(p_client, source_system=1, source_component=191, pilot_input_failsafe=False),
+            WallClock(),
+        )
+        a.open()
+        b.open()
+        try:
+            assert wait_until(lambda: a.up and b.up), (a.up, b.up)
+            assert b.arm().result(10) == "ACCEPTED"  # commands are not gated on the GCS sysid
+            assert wait_until(lambda: a.hb.armed is True)  # the other endpoint sees the same vehicle
+        finally:
+            a.close()
+            b.close()
