@@ -1,0 +1,162 @@
+"""The `[mission]` profile table: world maps, targets, planner, verifier, MDDP and executor settings.
+
+Every field is read by something in `mission/`; `__post_init__` checks name their own field so the
+profile loader can point at the exact key (`mission.maps.cell_m: ...`).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import msgspec
+
+
+class _S(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    pass
+
+
+def _positive(name: str, value: float) -> None:
+    if not value > 0:
+        raise ValueError(f"{name}: expected a positive number, found {value}")
+
+
+class MapConfig(_S):
+    cell_m: float = 0.1  # world cell size
+    x_min_m: float = -20.0  # world extent (NED, origin where the mission starts)
+    x_max_m: float = 20.0
+    y_min_m: float = -20.0
+    y_max_m: float = 20.0
+    fusion: Literal["max", "mean"] = "max"
+    observed_threshold: float = 0.5  # a BEV cell counts as observed above this observability
+    obstacle_threshold: float = 0.5  # structure (or sonar) above this is an obstacle
+    explored_threshold: float = 0.5  # explored map above this is explored space
+    pose_max_gap_s: float = 0.25  # interpolate a pose only between samples at most this far apart
+    pose_history_s: float = 10.0
+    sonar_height_band_m: float = 0.6  # keep sonar points within ±band of the vehicle's depth
+    sonar_decay_s: float = 5.0  # time constant of the sonar obstacle layer
+    sonar_offset_m: tuple[float, float] = (0.2, 0.0)  # sonar origin in base_link (forward, right)
+    publish_hz: float = 1.0
+    save_period_s: float = 10.0
+    state_dir: str = "runs/mission"  # maps and mission record for a restart; relative to the cwd
+
+    def __post_init__(self) -> None:
+        _positive("cell_m", self.cell_m)
+        if self.x_max_m <= self.x_min_m or self.y_max_m <= self.y_min_m:
+            raise ValueError("x_max_m: the map extent must have x_max_m > x_min_m and y_max_m > y_min_m")
+        cells = (self.x_max_m - self.x_min_m) * (self.y_max_m - self.y_min_m) / self.cell_m**2
+        if cells > 4e7:
+            raise ValueError(f"cell_m: the map would have {cells:.0f} cells; at most 4e7")
+        if not 0 < self.publish_hz <= 10:
+            raise ValueError(f"publish_hz: expected 0 < publish_hz <= 10, found {self.publish_hz}")
+        _positive("sonar_decay_s", self.sonar_decay_s)
+
+
+class TargetConfig(_S):
+    threshold: float = 0.5  # target map cells above this form clusters
+    min_cells: int = 3  # smaller clusters are noise
+    smoothing: float = 0.3  # exponential smoothing weight of a new centroid
+    gate_m: float = 1.0  # a centroid within this of a track updates it
+    max_missed: int = 5  # updates without a cluster before a track is dropped (uncovered ones only)
+    capture_radius_m: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not 0 < self.smoothing <= 1:
+            raise ValueError(f"smoothing: expected 0 < smoothing <= 1, found {self.smoothing}")
+        _positive("gate_m", self.gate_m)
+        _positive("capture_radius_m", self.capture_radius_m)
+
+
+class OpenAIConfig(_S):
+    base_url: str = ""  # empty: $OPENAI_BASE_URL, else https://api.openai.com/v1
+    model: str = ""  # empty: $OPENAI_MODEL, else gpt-4o-mini
+    api_key_env: str = "OPENAI_API_KEY"  # the key itself never lives in a profile
+    timeout_s: float = 20.0
+    retries: int = 2
+    max_tokens: int = 400
+    temperature: float = 0.0
+
+
+class PlannerConfig(_S):
+    backend: Literal["offline", "openai"] = "offline"
+    openai: OpenAIConfig = msgspec.field(default_factory=OpenAIConfig)
+    arrival_radius_m: float = 0.5
+    stuck_window_s: float = 15.0  # no progress of stuck_progress_m within this window: a decision point
+    stuck_progress_m: float = 0.3
+    min_frontier_m: float = 1.0  # frontiers closer than this to the vehicle are not worth a decision
+    image_px: int = 512  # longest side of the rendered map image
+
+
+class VerifierConfig(_S):
+    turn_back_deg: float = 120.0
+    off_trend_deg: float = 75.0
+    off_trend_m: float = 2.0
+    max_retries: int = 3
+    geofence: tuple[float, float, float, float] = (-15.0, -15.0, 15.0, 15.0)  # x_min, y_min, x_max, y_max
+
+    def __post_init__(self) -> None:
+        x0, y0, x1, y1 = self.geofence
+        if x1 <= x0 or y1 <= y0:
+            raise ValueError(f"geofence: expected [x_min, y_min, x_max, y_max], found {list(self.geofence)}")
+
+
+class MddpConfig(_S):
+    rate_hz: float = 10.0
+    v_max: float = 0.5
+    v_min: float = 0.0
+    w_max: float = 0.6
+    a_max: float = 0.4  # m/s²
+    alpha_max: float = 1.0  # rad/s²
+    window_s: float = 0.5  # the dynamic window reaches a_max·window_s around the current speed
+    n_v: int = 9
+    n_w: int = 15
+    steps: int = 20
+    dt_first_s: float = 0.012
+    dt_last_s: float = 0.17
+    hull_radius_m: float = 0.35  # BlueROV2 Heavy half-width plus margin
+    clearance_m: float = 1.0  # obstacle cost is zero beyond this clearance
+    lambda_: float = msgspec.field(default=1.0, name="lambda")
+    w_obstacle: float = 1.0
+    w_goal: float = 2.0
+    w_path: float = 1.0
+    w_orientation: float = 0.5
+    w_speed: float = 0.3
+
+    def __post_init__(self) -> None:
+        _positive("v_max", self.v_max)
+        _positive("w_max", self.w_max)
+        _positive("lambda", self.lambda_)
+        if self.steps < 2 or self.n_v < 2 or self.n_w < 2:
+            raise ValueError("steps: steps, n_v and n_w must be at least 2")
+
+
+class ExecutorConfig(_S):
+    time_limit_s: float = 900.0  # mission time limit: exploring ends, the vehicle returns
+    depth_m: float = 1.0  # mission depth (down positive)
+    depth_tolerance_m: float = 0.2
+    surface_depth_m: float = 0.3
+    arming_timeout_s: float = 60.0
+    arm_retry_s: float = 5.0
+    returning_timeout_s: float = 180.0
+    surfacing_timeout_s: float = 60.0
+    paused_timeout_s: float = 600.0
+    link_timeout_s: float = 3.0  # vehicle/state older than this: no vehicle link
+    pose_timeout_s: float = 1.0
+    perception_timeout_s: float = 3.0
+    depth_gain: float = 0.5  # vertical velocity per metre of depth error
+    vz_max: float = 0.3
+    setpoint_valid_s: float = 0.5
+    sonar_collision_m: float = 0.3  # a sonar return closer than this is a proximity (collision) event
+
+    def __post_init__(self) -> None:
+        _positive("time_limit_s", self.time_limit_s)
+        if self.depth_m < 0:
+            raise ValueError(f"depth_m: expected a depth >= 0 (down positive), found {self.depth_m}")
+
+
+class MissionConfig(_S):
+    maps: MapConfig = msgspec.field(default_factory=MapConfig)
+    targets: TargetConfig = msgspec.field(default_factory=TargetConfig)
+    planner: PlannerConfig = msgspec.field(default_factory=PlannerConfig)
+    verifier: VerifierConfig = msgspec.field(default_factory=VerifierConfig)
+    mddp: MddpConfig = msgspec.field(default_factory=MddpConfig)
+    executor: ExecutorConfig = msgspec.field(default_factory=ExecutorConfig)

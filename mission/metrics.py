@@ -1,0 +1,68 @@
+"""CORAL's mission metrics. Coverage: from `sim/truth` when the simulator publishes it (a true target is
+covered once the sim says so or the true vehicle came within the capture radius of it; coverage never
+goes back), else from the tracked chain. Collisions: from `sim/truth` (counted since the mission
+started), else sonar proximity events (rising edges of "a return closer than sonar_collision_m").
+Pure.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from bus.messages import SimTruth
+from mission.targets import Track
+
+
+@dataclass
+class Metrics:
+    capture_radius_m: float
+    proximity_m: float
+    truth_seen: bool = False
+    truth_covered: set[int] = field(default_factory=set)
+    truth_total: int = 0
+    truth_collisions_at_start: int | None = None
+    truth_collisions: int = 0
+    proximity_events: int = 0
+    _near: bool = False
+
+    def reset(self) -> None:
+        self.truth_covered.clear()
+        self.truth_collisions_at_start = None if not self.truth_seen else self.truth_collisions
+        self.proximity_events = 0
+        self._near = False
+
+    def on_truth(self, msg: SimTruth, active: bool) -> None:
+        self.truth_seen = True
+        self.truth_total = len(msg.targets)
+        if self.truth_collisions_at_start is None:
+            self.truth_collisions_at_start = msg.collisions
+        self.truth_collisions = msg.collisions
+        if not active:
+            return
+        px, py = msg.position[0], msg.position[1]
+        for t in msg.targets:
+            if (
+                t.covered
+                or math.hypot(t.position[0] - px, t.position[1] - py) <= self.capture_radius_m + t.radius_m
+            ):
+                self.truth_covered.add(t.id)
+
+    def on_sonar_min_range(self, min_range_m: float | None, active: bool) -> None:
+        near = min_range_m is not None and min_range_m < self.proximity_m
+        if near and not self._near and active:
+            self.proximity_events += 1
+        self._near = near
+
+    def coverage(self, chain: list[Track]) -> tuple[float, int, int]:
+        """(percent, covered, total)."""
+        if self.truth_seen:
+            total, covered = self.truth_total, len(self.truth_covered)
+        else:
+            total, covered = len(chain), sum(t.covered for t in chain)
+        return (100.0 * covered / total if total else 0.0), covered, total
+
+    def collisions(self) -> int:
+        if self.truth_seen:
+            return max(0, self.truth_collisions - (self.truth_collisions_at_start or 0))
+        return self.proximity_events

@@ -1,0 +1,274 @@
+"""The high-level planner, called at decision points: one interface, two backends.
+
+`offline` (the default) is deterministic and is not a VLM: the next uncovered centroid along the
+chain, else the nearest reachable frontier of the explored map. `openai` asks any OpenAI-compatible
+chat-completions endpoint, sending the rendered map image as a data URL plus the task text, and reads
+a JSON waypoint; an unparseable or invalid answer, or an endpoint that fails after its retries, is
+counted and answered by `offline` instead. Every call is counted (`PlannerStats.calls`).
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import os
+import re
+import urllib.error
+import urllib.request
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from mission.config import OpenAIConfig, PlannerConfig
+from mission.grid import GridSpec
+from mission.maps import Pose2D
+from mission.targets import Track
+
+
+@dataclass
+class Waypoint:
+    x: float
+    y: float
+    source: str  # "chain", "frontier", "vlm"
+    note: str = ""
+
+
+@dataclass
+class DecisionContext:
+    """What the planner sees at one decision point."""
+
+    pose: Pose2D
+    reason: str  # start | arrival | stuck | local_failure | rejected
+    chain: list[Track]
+    spec: GridSpec
+    free: np.ndarray  # traversable cells (obstacles inflated by the hull)
+    reach: np.ndarray  # free cells connected to the vehicle
+    explored: np.ndarray  # explored cells (bool)
+    geofence: tuple[float, float, float, float]
+    feedback: list[str] = field(default_factory=list)  # verifier feedback, newest last
+    rejected: list[tuple[float, float]] = field(default_factory=list)
+    image_png: bytes | None = None  # filled by the caller for backends that look at the map
+
+    def task_text(self) -> str:
+        p = self.pose
+        lines = [
+            "You are the high-level planner of an underwater vehicle exploring a reef to find and visit"
+            " targets. The image is a top-down map in the world frame: north (x) up, east (y) right. Dark"
+            " cells are obstacles, light cells explored space, grey unexplored, numbered dots the target"
+            " chain (green covered, red not), the arrow the vehicle.",
+            f"Map extent: x {self.spec.x_min:.1f}..{self.spec.x_min + self.spec.nx * self.spec.cell:.1f} m,"
+            f" y {self.spec.y_min:.1f}..{self.spec.y_min + self.spec.ny * self.spec.cell:.1f} m.",
+            f"Vehicle at x={p.x:.2f} y={p.y:.2f}, heading {math.degrees(p.yaw):.0f} deg"
+            " (0 = north, 90 = east).",
+            f"Geofence: x {self.geofence[0]}..{self.geofence[2]}, y {self.geofence[1]}..{self.geofence[3]}.",
+            f"Decision point: {self.reason}.",
+            "Target chain (in order): "
+            + (
+                "; ".join(
+                    f"#{i + 1} at ({t.x:.2f}, {t.y:.2f}) {'covered' if t.covered else 'not covered'}"
+                    for i, t in enumerate(self.chain)
+                )
+                or "none found yet"
+            ),
+        ]
+        if self.feedback:
+            lines.append("Your previous waypoints were rejected: " + " ".join(self.feedback))
+        lines.append(
+            'Think step by step, then answer with one JSON object only: {"x": <m>, "y": <m>, "reason": "..."}'
+            " giving the next waypoint: the next uncovered target along the chain, or unexplored space."
+        )
+        return "\n".join(lines)
+
+
+@dataclass
+class PlannerStats:
+    calls: int = 0  # every high-level planner invocation (CORAL's "VLM calls")
+    requests: int = 0  # HTTP requests sent (retries included)
+    invalid_answers: int = 0
+    endpoint_failures: int = 0
+    fallbacks: int = 0
+
+
+class Planner(ABC):
+    name = "planner"
+
+    def __init__(self) -> None:
+        self.stats = PlannerStats()
+
+    def propose(self, ctx: DecisionContext) -> Waypoint | None:
+        self.stats.calls += 1
+        return self._propose(ctx)
+
+    @abstractmethod
+    def _propose(self, ctx: DecisionContext) -> Waypoint | None: ...
+
+
+class OfflinePlanner(Planner):
+    """Deterministic rule planner. Not a VLM: it stands in for one where none is configured."""
+
+    name = "offline"
+
+    def __init__(self, cfg: PlannerConfig):
+        super().__init__()
+        self.cfg = cfg
+
+    def _propose(self, ctx: DecisionContext) -> Waypoint | None:
+        for t in ctx.chain:
+            if not t.covered and not _near_any(t.x, t.y, ctx.rejected, 0.5):
+                return Waypoint(t.x, t.y, "chain", f"next uncovered target #{ctx.chain.index(t) + 1}")
+        return nearest_frontier(ctx, self.cfg.min_frontier_m)
+
+
+def frontier_mask(ctx: DecisionContext) -> np.ndarray:
+    """Explored, reachable cells with an unexplored 4-neighbour, inside the geofence."""
+    unk = (~ctx.explored).astype(np.uint8)
+    near_unknown = cv2.dilate(unk, np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)).astype(bool)
+    m = ctx.explored & near_unknown & ctx.reach
+    ix, iy = np.nonzero(m)
+    x, y = ctx.spec.center(ix, iy)
+    x0, y0, x1, y1 = ctx.geofence
+    inside = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+    out = np.zeros_like(m)
+    out[ix[inside], iy[inside]] = True
+    return out
+
+
+def nearest_frontier(ctx: DecisionContext, min_dist_m: float) -> Waypoint | None:
+    ix, iy = np.nonzero(frontier_mask(ctx))
+    if ix.size == 0:
+        return None
+    x, y = ctx.spec.center(ix, iy)
+    d = np.hypot(x - ctx.pose.x, y - ctx.pose.y)
+    order = np.argsort(d, kind="stable")
+    for k in order:
+        if d[k] >= min_dist_m and not _near_any(float(x[k]), float(y[k]), ctx.rejected, 1.0):
+            return Waypoint(float(x[k]), float(y[k]), "frontier", "nearest reachable frontier")
+    return None
+
+
+def _near_any(x: float, y: float, pts: list[tuple[float, float]], r: float) -> bool:
+    return any(math.hypot(x - a, y - b) < r for a, b in pts)
+
+
+class AnswerError(ValueError):
+    """The model's answer is not a usable waypoint."""
+
+
+def parse_answer(content: str, spec: GridSpec) -> Waypoint:
+    """Read {"x", "y"} (or {"waypoint": [x, y] | {x, y}}) from a model answer, fences and prose allowed."""
+    m = re.search(r"\{.*\}", content, re.S)
+    if not m:
+        raise AnswerError(f"no JSON object in the answer: {content[:80]!r}")
+    try:
+        obj = json.loads(m.group(0))
+    except json.JSONDecodeError as e:
+        raise AnswerError(f"answer is not valid JSON: {e}") from None
+    if not isinstance(obj, dict):
+        raise AnswerError("answer is not a JSON object")
+    wp = obj.get("waypoint", obj)
+    if isinstance(wp, list | tuple) and len(wp) == 2:
+        x, y = wp
+    elif isinstance(wp, dict) and "x" in wp and "y" in wp:
+        x, y = wp["x"], wp["y"]
+    else:
+        raise AnswerError('answer has no "x" and "y"')
+    if (
+        isinstance(x, bool)
+        or isinstance(y, bool)
+        or not isinstance(x, int | float)
+        or not isinstance(y, int | float)
+    ):
+        raise AnswerError(f"waypoint coordinates are not numbers: {x!r}, {y!r}")
+    x, y = float(x), float(y)
+    if not (math.isfinite(x) and math.isfinite(y)) or spec.cell_of(x, y) is None:
+        raise AnswerError(f"waypoint ({x}, {y}) is outside the map")
+    note = obj.get("reason", "") if isinstance(obj.get("reason", ""), str) else ""
+    return Waypoint(x, y, "vlm", note[:200])
+
+
+class OpenAIPlanner(Planner):
+    """Any OpenAI-compatible chat-completions endpoint, with the map image as a data URL."""
+
+    name = "openai"
+
+    def __init__(
+        self,
+        cfg: PlannerConfig,
+        fallback: Planner | None = None,
+        env: dict[str, str] | None = None,
+        log: Callable[[str], None] | None = None,
+    ):
+        super().__init__()
+        self.cfg = cfg
+        oc: OpenAIConfig = cfg.openai
+        env = dict(os.environ) if env is None else env
+        self.base_url = (oc.base_url or env.get("OPENAI_BASE_URL") or "https://api.openai.com/v1").rstrip("/")
+        self.model = oc.model or env.get("OPENAI_MODEL") or "gpt-4o-mini"
+        self.api_key = env.get(oc.api_key_env, "")
+        self.oc = oc
+        self.fallback = fallback or OfflinePlanner(cfg)
+        self.log = log or (lambda _m: None)
+        self.last_error = ""
+
+    def request_body(self, ctx: DecisionContext) -> dict:
+        content: list[dict] = [{"type": "text", "text": ctx.task_text()}]
+        if ctx.image_png is not None:
+            url = "data:image/png;base64," + base64.b64encode(ctx.image_png).decode()
+            content.append({"type": "image_url", "image_url": {"url": url}})
+        return {
+            "model": self.model,
+            "messages": [
+                {"role": "system", "content": "You plan waypoints for an underwater exploration robot."},
+                {"role": "user", "content": content},
+            ],
+            "response_format": {"type": "json_object"},
+            "temperature": self.oc.temperature,
+            "max_tokens": self.oc.max_tokens,
+        }
+
+    def _post(self, body: dict) -> dict:
+        headers = {"Content-Type": "application/json"}
+        if self.api_key:
+            headers["Authorization"] = f"Bearer {self.api_key}"
+        req = urllib.request.Request(self.base_url + "/chat/completions", json.dumps(body).encode(), headers)
+        with urllib.request.urlopen(req, timeout=self.oc.timeout_s) as resp:  # noqa: S310 - configured endpoint
+            return json.loads(resp.read())
+
+    def _propose(self, ctx: DecisionContext) -> Waypoint | None:
+        body = self.request_body(ctx)
+        reply = None
+        for attempt in range(self.oc.retries + 1):
+            self.stats.requests += 1
+            try:
+                reply = self._post(body)
+                break
+            except (urllib.error.URLError, TimeoutError, ConnectionError, json.JSONDecodeError, OSError) as e:
+                self.last_error = f"{self.base_url}: attempt {attempt + 1}: {type(e).__name__}: {e}"
+                self.log(self.last_error)
+        if reply is None:
+            self.stats.endpoint_failures += 1
+            return self._fall_back(ctx)
+        try:
+            content = reply["choices"][0]["message"]["content"]
+            if not isinstance(content, str):
+                raise AnswerError("message content is not text")
+            return parse_answer(content, ctx.spec)
+        except (KeyError, IndexError, TypeError) as e:
+            self.last_error = f"reply is not a chat completion: {type(e).__name__}: {e}"
+        except AnswerError as e:
+            self.last_error = str(e)
+        self.stats.invalid_answers += 1
+        self.log(f"invalid planner answer: {self.last_error}")
+        return self._fall_back(ctx)
+
+    def _fall_back(self, ctx: DecisionContext) -> Waypoint | None:
+        self.stats.fallbacks += 1
+        return self.fallback._propose(ctx)
+
+
+def make_planner(cfg: PlannerConfig, log: Callable[[str], None] | None = None) -> Planner:
+    return OpenAIPlanner(cfg, log=log) if cfg.backend == "openai" else OfflinePlanner(cfg)
