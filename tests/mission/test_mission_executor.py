@@ -8,8 +8,9 @@ from mission.config import ExecutorConfig
 from mission.executor import Executor, MissionParams, Observation, State
 
 S = 1_000_000_000
-CFG = ExecutorConfig(arming_timeout_s=30, arm_retry_s=5, returning_timeout_s=100, surfacing_timeout_s=40,
-                     paused_timeout_s=60)
+CFG = ExecutorConfig(
+    arming_timeout_s=30, arm_retry_s=5, returning_timeout_s=100, surfacing_timeout_s=40, paused_timeout_s=60
+)
 PARAMS = MissionParams(time_limit_s=300.0, depth_m=1.0)
 
 
@@ -61,8 +62,12 @@ def test_the_whole_mission_walks_every_transition_and_logs_each() -> None:
     ex, _t = to(State.DONE)
     path = [(tr.src, tr.dst) for tr in ex.transitions]
     assert path == [
-        (State.IDLE, State.PREFLIGHT), (State.PREFLIGHT, State.ARMING), (State.ARMING, State.EXPLORING),
-        (State.EXPLORING, State.RETURNING), (State.RETURNING, State.SURFACING), (State.SURFACING, State.DONE),
+        (State.IDLE, State.PREFLIGHT),
+        (State.PREFLIGHT, State.ARMING),
+        (State.ARMING, State.EXPLORING),
+        (State.EXPLORING, State.RETURNING),
+        (State.RETURNING, State.SURFACING),
+        (State.SURFACING, State.DONE),
     ]
     assert all(tr.reason for tr in ex.transitions)
     assert [tr.stamp_ns for tr in ex.transitions] == sorted(tr.stamp_ns for tr in ex.transitions)
@@ -74,7 +79,10 @@ def test_preflight_failure_refuses_the_start_and_returns_to_idle(failing: str) -
     ok, reason, acts = ex.start(S, PARAMS, ready(**{failing: False}))
     assert not ok and reason.startswith("preflight failed") and acts == []
     assert ex.state is State.IDLE
-    assert [(t.src, t.dst) for t in ex.transitions] == [(State.IDLE, State.PREFLIGHT), (State.PREFLIGHT, State.IDLE)]
+    assert [(t.src, t.dst) for t in ex.transitions] == [
+        (State.IDLE, State.PREFLIGHT),
+        (State.PREFLIGHT, State.IDLE),
+    ]
 
 
 def test_start_is_refused_while_a_mission_runs_and_allowed_after_done() -> None:

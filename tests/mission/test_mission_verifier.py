@@ -24,8 +24,12 @@ def box(m: np.ndarray, x0: float, y0: float, x1: float, y1: float) -> None:
     m[int(a) : int(c) + 1, int(b) : int(d) + 1] = True
 
 
-def ctx(chain: list[Track] | None = None, yaw: float = 0.0, walls: bool = False,
-        explored: tuple[float, float, float, float] | None = None) -> DecisionContext:
+def ctx(
+    chain: list[Track] | None = None,
+    yaw: float = 0.0,
+    walls: bool = False,
+    explored: tuple[float, float, float, float] | None = None,
+) -> DecisionContext:
     obst = np.zeros(SPEC.shape, bool)
     box(obst, 3.0, -1.0, 4.0, 1.0)  # a block ahead
     if walls:  # a closed room in the south-east corner
@@ -39,8 +43,9 @@ def ctx(chain: list[Track] | None = None, yaw: float = 0.0, walls: bool = False,
     exp = np.zeros(SPEC.shape, bool)
     if explored:
         box(exp, *explored)
-    return DecisionContext(Pose2D(0.0, 0.0, yaw), "arrival", chain or [], SPEC, free, reachable(free, start),
-                           exp, FENCE)
+    return DecisionContext(
+        Pose2D(0.0, 0.0, yaw), "arrival", chain or [], SPEC, free, reachable(free, start), exp, FENCE
+    )
 
 
 CHAIN = [Track(1, 2.0, 2.0), Track(2, 5.0, 3.0), Track(3, 7.0, 3.0)]  # trending north-east
