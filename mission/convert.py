@@ -109,10 +109,11 @@ def plan_scene(
         sp.pose.orientation.w = 1.0
         sp.size.x = sp.size.y = sp.size.z = 0.3
         sp.color.r, sp.color.b, sp.color.a = 1.0, 0.8, 1.0
-    for pts, rgb in (
+    lines: list[tuple[np.ndarray | None, tuple[float, float, float]]] = [
         (path, (0.2, 0.6, 1.0)),
-        (np.array([[t.x, t.y] for t in chain]) if chain else None, (1, 0.5, 0)),
-    ):
+        (np.array([[t.x, t.y] for t in chain]) if chain else None, (1.0, 0.5, 0.0)),
+    ]
+    for pts, rgb in lines:
         if pts is None or len(pts) < 2:
             continue
         ln: LinePrimitive = e.lines.add()

@@ -141,10 +141,9 @@ class WorldMaps:
         corners_y = np.array([-self.bev.y_half_m, -self.bev.y_half_m, self.bev.y_half_m, self.bev.y_half_m])
         wx, wy = bev_to_world(corners_x, corners_y, pose.x, pose.y, pose.yaw)
         sp = self.spec
-        i0, j0, _ = sp.index(wx.min(), wy.min())
-        i1, j1, _ = sp.index(wx.max(), wy.max())
-        i0, j0 = max(int(i0), 0), max(int(j0), 0)
-        i1, j1 = min(int(i1), sp.nx - 1), min(int(j1), sp.ny - 1)
+        lo, hi = sp.index(wx.min(), wy.min()), sp.index(wx.max(), wy.max())
+        i0, j0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
+        i1, j1 = min(int(hi[0]), sp.nx - 1), min(int(hi[1]), sp.ny - 1)
         if i1 < i0 or j1 < j0:
             e = np.zeros(0, int)
             return e, e, e, e

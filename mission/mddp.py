@@ -55,8 +55,8 @@ class Mddp:
         dv, dw = c.a_max * c.window_s, c.alpha_max * c.window_s
         v = np.linspace(max(c.v_min, s.v - dv), min(c.v_max, s.v + dv), c.n_v)
         w = np.linspace(max(-c.w_max, s.w - dw), min(c.w_max, s.w + dw), c.n_w)
-        vv, ww = np.meshgrid(v, w, indexing="ij")
-        vv, ww = vv.ravel(), ww.ravel()
+        grid_v, grid_w = np.meshgrid(v, w, indexing="ij")
+        vv, ww = grid_v.ravel(), grid_w.ravel()
         if c.v_min <= 0.0 <= c.v_max and s.v - dv <= 0.0:
             vv, ww = np.append(vv, 0.0), np.append(ww, 0.0)  # stopping is always a candidate if reachable
         return vv, ww

@@ -29,24 +29,26 @@ def render(
     max_px: int = 512,
 ) -> np.ndarray:
     """A BGR image of the maps, scaled so its longest side is about max_px."""
-    img = np.empty((spec.nx, spec.ny, 3), np.uint8)
-    img[:] = UNKNOWN
-    img[explored] = EXPLORED
+    base = np.empty((spec.nx, spec.ny, 3), np.uint8)
+    base[:] = UNKNOWN
+    base[explored] = EXPLORED
     if target is not None:
-        img[target] = TARGET
-    img[obstacles] = OBSTACLE
-    img = img[::-1]  # row 0 = north edge
+        base[target] = TARGET
+    base[obstacles] = OBSTACLE
+    img: np.ndarray = np.ascontiguousarray(base[::-1])  # row 0 = north edge
+    out: np.ndarray
     scale = max(1, int(max_px // max(spec.nx, spec.ny)) or 1)
     if max(spec.nx, spec.ny) > max_px:
         f = max_px / max(spec.nx, spec.ny)
-        img = cv2.resize(
+        out = cv2.resize(
             img, (max(1, int(spec.ny * f)), max(1, int(spec.nx * f))), interpolation=cv2.INTER_NEAREST
         )
         px_per_m = f / spec.cell
     else:
-        img = cv2.resize(img, (spec.ny * scale, spec.nx * scale), interpolation=cv2.INTER_NEAREST)
+        out = cv2.resize(img, (spec.ny * scale, spec.nx * scale), interpolation=cv2.INTER_NEAREST)
         px_per_m = scale / spec.cell
-    h = img.shape[0]
+    img = out
+    h = int(img.shape[0])
 
     def px(x: float, y: float) -> tuple[int, int]:
         return int((y - spec.y_min) * px_per_m), int(h - (x - spec.x_min) * px_per_m)
