@@ -154,3 +154,43 @@ def test_a_mission_arms_explores_pauses_and_aborts(mission_proc, bus_client) -> 
     finally:
         veh.stop.set()
         veh.thread.join(5)
+
+
+def test_a_restart_mid_mission_reloads_the_maps_and_comes_back_paused(router, bus_client, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    def launch() -> subprocess.Popen[str]:
+        return subprocess.Popen(
+            [sys.executable, "-m", "mission", "--profile", str(REPO / "config" / "sim.toml")],
+            cwd=tmp_path,
+            env=child_env(router),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
+
+    bus = bus_client()
+    veh = FakeVehicle(bus)
+    veh.thread.start()
+    proc = launch()
+    try:
+        ask(bus, "mission/cmd/status")
+        r = wait_for(
+            lambda: (x := ask(bus, "mission/cmd/start", {})).get("ok") and x, timeout_s=30, period_s=0.5
+        )
+        assert r
+        assert wait_for(lambda: ask(bus, "mission/cmd/status")["state"] == "EXPLORING", 30)
+        fused = ask(bus, "mission/cmd/status")["maps"]["frames_fused"]
+        assert fused > 0
+        proc.terminate()  # SIGTERM: the service saves its maps and mission record on the way out
+        assert proc.wait(20) == 0
+        assert (tmp_path / "runs" / "sim" / "mission" / "maps.npz").exists()
+        proc = launch()
+        st = wait_for(lambda: (x := ask(bus, "mission/cmd/status")).get("mission_id") and x, 30)
+        assert st["mission_id"] == r["mission_id"] and st["state"] == "PAUSED"
+        assert st["maps"]["frames_fused"] >= fused and "restarted" in st["message"]
+        assert ask(bus, "mission/cmd/resume")["state"] == "EXPLORING"
+        assert ask(bus, "mission/cmd/abort")["state"] == "ABORTED"
+    finally:
+        veh.stop.set()
+        veh.thread.join(5)
+        proc.terminate()
+        proc.wait(15)
