@@ -83,6 +83,9 @@ class PlannerConfig(_S):
     stuck_window_s: float = 15.0  # no progress of stuck_progress_m within this window: a decision point
     stuck_progress_m: float = 0.3
     min_frontier_m: float = 1.0  # frontiers closer than this to the vehicle are not worth a decision
+    approach_m: float = (
+        0.8  # a centroid in blocked space is approached at the nearest reachable cell this close
+    )
     image_px: int = 512  # longest side of the rendered map image
 
 

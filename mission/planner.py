@@ -117,10 +117,32 @@ class OfflinePlanner(Planner):
         self.cfg = cfg
 
     def _propose(self, ctx: DecisionContext) -> Waypoint | None:
-        for t in ctx.chain:
-            if not t.covered and not _near_any(t.x, t.y, ctx.rejected, 0.5):
-                return Waypoint(t.x, t.y, "chain", f"next uncovered target #{ctx.chain.index(t) + 1}")
+        for i, t in enumerate(ctx.chain):
+            if t.covered:
+                continue
+            xy = approach(ctx, t.x, t.y, self.cfg.approach_m)
+            if xy is not None and not _near_any(*xy, ctx.rejected, 0.3):
+                return Waypoint(*xy, "chain", f"next uncovered target #{i + 1}")
         return nearest_frontier(ctx, self.cfg.min_frontier_m)
+
+
+def approach(ctx: DecisionContext, x: float, y: float, radius_m: float) -> tuple[float, float] | None:
+    """The centroid itself when reachable, else the reachable cell nearest to it within radius_m."""
+    c = ctx.spec.cell_of(x, y)
+    if c is None:
+        return None
+    if ctx.reach[c]:
+        return x, y
+    r = int(np.ceil(radius_m / ctx.spec.cell))
+    i0, j0 = max(c[0] - r, 0), max(c[1] - r, 0)
+    sub = ctx.reach[i0 : c[0] + r + 1, j0 : c[1] + r + 1]
+    ii, jj = np.nonzero(sub)
+    if ii.size == 0:
+        return None
+    cx, cy = ctx.spec.center(ii + i0, jj + j0)
+    d = np.hypot(cx - x, cy - y)
+    k = int(np.argmin(d))
+    return (float(cx[k]), float(cy[k])) if d[k] <= radius_m else None
 
 
 def frontier_mask(ctx: DecisionContext) -> np.ndarray:

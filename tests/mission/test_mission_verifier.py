@@ -136,3 +136,12 @@ def test_offline_planner_falls_back_to_the_nearest_reachable_frontier() -> None:
 def test_offline_planner_has_nothing_when_all_is_explored_and_covered() -> None:
     c = ctx([Track(1, 2.0, 2.0, covered=True)], explored=(-10.0, -10.0, 9.99, 9.99))
     assert OfflinePlanner(PlannerConfig()).propose(c) is None
+
+
+def test_offline_planner_approaches_a_centroid_in_blocked_space_from_free_space() -> None:
+    c = ctx([Track(1, 3.5, 0.0)])  # a target on top of the block
+    wp = OfflinePlanner(PlannerConfig(approach_m=1.0)).propose(c)
+    assert wp is not None and wp.source == "chain"
+    cell = SPEC.cell_of(wp.x, wp.y)
+    assert cell is not None and c.reach[cell] and math.hypot(wp.x - 3.5, wp.y) <= 1.0
+    assert check((wp.x, wp.y), c) == "ok"
