@@ -75,8 +75,9 @@ def main() -> None:
         path_ms.append((t3 - t2) * 1e3)
     med = statistics.median
     print(
-        f"decision on {maps.spec.nx}x{maps.spec.ny} ({len(tracker.tracks)} targets): context median {med(ctx_ms):.1f} ms,"
-        f" planner+verifier median {med(dec_ms):.1f} ms (max {max(dec_ms):.1f}), A* path median {med(path_ms):.1f} ms"
+        f"decision on {maps.spec.nx}x{maps.spec.ny} ({len(tracker.tracks)} targets):"
+        f" context median {med(ctx_ms):.1f} ms, planner+verifier median {med(dec_ms):.1f} ms"
+        f" (max {max(dec_ms):.1f}), A* path median {med(path_ms):.1f} ms"
         f" (max {max(path_ms):.1f}); {a.decisions} decisions, {verifier.deviations} rejections"
     )
 

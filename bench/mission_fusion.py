@@ -39,7 +39,8 @@ def main() -> None:
             times.append(time.perf_counter() - t0)
         ms = sorted(t * 1e3 for t in times)
         print(
-            f"fusion={fusion} cell={cfg.cell_m} m grid={maps.spec.nx}x{maps.spec.ny}: median {statistics.median(ms):.2f} ms,"
+            f"fusion={fusion} cell={cfg.cell_m} m grid={maps.spec.nx}x{maps.spec.ny}:"
+            f" median {statistics.median(ms):.2f} ms,"
             f" p95 {ms[int(0.95 * len(ms))]:.2f} ms per frame ({a.frames} frames)"
         )
 
