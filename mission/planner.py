@@ -51,6 +51,7 @@ class DecisionContext:
     geofence: tuple[float, float, float, float]
     feedback: list[str] = field(default_factory=list)  # verifier feedback, newest last
     rejected: list[tuple[float, float]] = field(default_factory=list)
+    visited: list[tuple[float, float]] = field(default_factory=list)  # waypoints already reached
     image_png: bytes | None = None  # filled by the caller for backends that look at the map
 
     def task_text(self) -> str:
@@ -121,7 +122,7 @@ class OfflinePlanner(Planner):
             if t.covered:
                 continue
             xy = approach(ctx, t.x, t.y, self.cfg.approach_m)
-            if xy is not None and not _near_any(*xy, ctx.rejected, 0.3):
+            if xy is not None and not _near_any(*xy, ctx.rejected + ctx.visited, 0.3):
                 return Waypoint(*xy, "chain", f"next uncovered target #{i + 1}")
         return nearest_frontier(ctx, self.cfg.min_frontier_m)
 
@@ -167,7 +168,7 @@ def nearest_frontier(ctx: DecisionContext, min_dist_m: float) -> Waypoint | None
     d = np.hypot(x - ctx.pose.x, y - ctx.pose.y)
     order = np.argsort(d, kind="stable")
     for k in order:
-        if d[k] >= min_dist_m and not _near_any(float(x[k]), float(y[k]), ctx.rejected, 1.0):
+        if d[k] >= min_dist_m and not _near_any(float(x[k]), float(y[k]), ctx.rejected + ctx.visited, 1.0):
             return Waypoint(float(x[k]), float(y[k]), "frontier", "nearest reachable frontier")
     return None
 

@@ -111,6 +111,7 @@ class MissionService(Service):
         self.waypoint: Waypoint | None = None
         self.path: np.ndarray | None = None
         self.exploration_done = False
+        self.visited: list[tuple[float, float]] = []  # waypoints reached: not offered again
         self.progress: tuple[int, float] | None = None  # (since ns, best distance to the waypoint)
         self.vehicle: VehicleState | None = None
         self.vehicle_ns = 0
@@ -311,6 +312,8 @@ class MissionService(Service):
         before = self.executor.state
         obs = self.observe(now)
         self._act(self.executor.tick(now, obs))
+        if self.executor.state is State.RETURNING and before is not State.RETURNING:
+            self.head_home()
         if self.executor.state is not before:
             self.log(
                 "info",
@@ -336,6 +339,16 @@ class MissionService(Service):
         elif s is State.RETURNING:
             self.drive(now, pose, obs.depth_m, self.home, returning=True)
 
+    def head_home(self) -> None:
+        """On entering RETURNING: drop the waypoint and plan a grid path back to the start point."""
+        latest = self.poses.latest()
+        self.waypoint, self.progress, self.path = None, None, None
+        if latest is not None:
+            _clr, free = self._free()
+            p = latest[1]
+            start = self.maps.spec.cell_of(p.x, p.y)
+            self.path = plan_path(free | _disc(free.shape, start, 3), self.maps.spec, (p.x, p.y), self.home)
+
     def drive(
         self,
         now: int,
@@ -350,7 +363,9 @@ class MissionService(Service):
         dist = math.hypot(goal[0] - pose.x, goal[1] - pose.y)
         if dist <= self.cfg.planner.arrival_radius_m:
             self.send_setpoint(now, pose, depth, 0.0, 0.0)
-            if not returning:
+            if not returning and self._decision is None:
+                if self.waypoint is not None:
+                    self.visited.append((self.waypoint.x, self.waypoint.y))
                 self.request_decision("arrival")
             return
         pc = self.cfg.planner
@@ -447,6 +462,7 @@ class MissionService(Service):
         self.tracker = TargetTracker(self.cfg.targets, self.maps.spec, self.home)
         self.metrics.reset()
         self.waypoint, self.path, self.exploration_done, self.progress = None, None, False, None
+        self.visited = []
         self.log("info", f"{self.mission_id} accepted: {params}")
         self._act(actions)
         return {
@@ -477,8 +493,7 @@ class MissionService(Service):
     def cmd_resume(self, _body: dict[str, Any]) -> dict[str, Any]:
         ok, reason, actions = self.executor.resume(self.clock.now_ns())
         if ok:
-            self._decision = None if self._decision is None or not self._decision.done() else self._decision
-            self.waypoint = None
+            self.waypoint = None  # decide afresh: the world may have changed while paused
         self._act(actions)
         return (
             {"ok": True, "state": self.executor.state.value}
