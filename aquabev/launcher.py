@@ -85,6 +85,9 @@ class Launcher:
         env[profile_mod.ENV_PROFILE] = self.profile_path
         env[profile_mod.ENV_ROUTER] = self.prof.bus.router
         env["AQUABEV_SERVICE"] = e.name
+        if self.prof.bus.auth is not None:
+            env["AQUABEV_BUS_USER"] = e.user or e.name
+            env.pop(self.prof.bus.auth.password_env, None)  # each child reads its own password
         env["PYTHONPATH"] = str(REPO) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         env["PYTHONUNBUFFERED"] = "1"
         env.update(e.env)

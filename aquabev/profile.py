@@ -35,6 +35,7 @@ class ProcessEntry(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     backoff_max_s: float = 10.0
     enabled: bool = True
     env: dict[str, str] = {}
+    user: str = ""  # bus identity under [bus.auth]; default: the process name
 
 
 class LauncherConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):

@@ -18,12 +18,30 @@ def check_endpoint(ep: str, field: str = "router") -> str:
 
 
 class AuthConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
-    """Zenoh user/password authentication. The password never lives in the repository."""
+    """Zenoh user/password authentication. Credentials never live in the repository.
 
-    user: str
-    password_env: str = "AQUABEV_BUS_PASSWORD"
-    password_file: str = ""  # read when the environment variable is unset
-    dictionary_file: str = ""  # router side: the usrpwd dictionary (user:password lines)
+    `credentials_file` holds `user:password` lines (Zenoh's usrpwd dictionary format): the router
+    uses it as its dictionary, every process looks up its own user's password in it. A process's
+    identity is `$AQUABEV_BUS_USER` (the launcher sets it per child), else `user`.
+    """
+
+    user: str = "operator"
+    credentials_file: str = "~/.config/aquabev/bus-credentials"
+    password_env: str = "AQUABEV_BUS_PASSWORD"  # overrides the file for this process
+
+
+class RolesConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """Who may command the vehicle: turned into Zenoh access-control rules by bus/access.py."""
+
+    operators: list[str] = msgspec.field(
+        default_factory=lambda: ["operator"]
+    )  # may query mission/cmd/*, vehicle/cmd/*, launcher/cmd/*
+    vehicle_commanders: list[str] = msgspec.field(
+        default_factory=lambda: ["mission"]
+    )  # may also query vehicle/cmd/* (the mission arms)
+    setpoint_publishers: list[str] = msgspec.field(
+        default_factory=lambda: ["mission"]
+    )  # the only users that may publish cmd/setpoint
 
 
 class BusConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -34,6 +52,7 @@ class BusConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     lease_ms: int = 1000  # how fast a hung peer is declared dead
     query_timeout_s: float = 2.0
     auth: AuthConfig | None = None
+    roles: RolesConfig | None = None  # generates the router's access control (needs auth)
     access_control: dict[str, Any] | None = None  # passed to Zenoh's `access_control` as is
     tls: dict[str, Any] | None = None  # passed to Zenoh's `transport/link/tls` as is
 
@@ -41,5 +60,9 @@ class BusConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
         check_endpoint(self.router)
         if not re.fullmatch(r"[A-Za-z0-9_\-]+", self.vehicle):
             raise ValueError(f"vehicle: expected letters, digits, '_' or '-', found {self.vehicle!r}")
+        if self.roles is not None and self.auth is None:
+            raise ValueError("roles: access-control roles need [bus.auth] (user/password identities)")
+        if self.roles is not None and self.access_control is not None:
+            raise ValueError("access_control: give either [bus.roles] or a raw access_control block, not both")
         if self.lease_ms < 100:
             raise ValueError(f"lease_ms: expected at least 100, found {self.lease_ms}")

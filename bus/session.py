@@ -13,12 +13,11 @@ import re
 import threading
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import zenoh
 
-from bus import codec, topics
+from bus import access, codec, topics
 from bus.config import BusConfig
 
 Handler = Callable[[str, Any, int], None]  # (topic, message, receive wall ns)
@@ -30,21 +29,6 @@ class BusError(RuntimeError):
 
 class QueryTimeout(BusError):
     """Nobody answered a query within its timeout."""
-
-
-def _password(auth: Any) -> str:
-    pw = os.environ.get(auth.password_env, "")
-    if not pw and auth.password_file:
-        try:
-            pw = Path(os.path.expanduser(auth.password_file)).read_text().strip()
-        except OSError as e:
-            raise BusError(f"cannot read the bus password file {auth.password_file}: {e.strerror}") from None
-    if not pw:
-        raise BusError(
-            f"bus authentication for user {auth.user!r} needs a password: set ${auth.password_env}"
-            " or [bus.auth].password_file"
-        )
-    return pw
 
 
 def zenoh_config(cfg: BusConfig, role: str = "client", listen: list[str] | None = None) -> dict[str, Any]:
@@ -61,14 +45,17 @@ def zenoh_config(cfg: BusConfig, role: str = "client", listen: list[str] | None 
         conf["connect"] = {"endpoints": [cfg.router]}
         conf["listen"] = {"endpoints": []}
     if cfg.auth is not None:
-        usrpwd: dict[str, Any] = {}
-        if role == "router":
-            if cfg.auth.dictionary_file:
-                usrpwd["dictionary_file"] = os.path.expanduser(cfg.auth.dictionary_file)
-            usrpwd["user"] = cfg.auth.user
-            usrpwd["password"] = _password(cfg.auth)
-        else:
-            usrpwd = {"user": cfg.auth.user, "password": _password(cfg.auth)}
+        try:
+            if role == "router":
+                users = access.read_credentials(cfg.auth.credentials_file)
+                usrpwd = {"dictionary_file": os.path.expanduser(cfg.auth.credentials_file)}
+                if cfg.roles is not None:
+                    conf["access_control"] = access.role_acl(cfg.vehicle, cfg.roles, list(users))
+            else:
+                user, pw = access.identity(cfg.auth)
+                usrpwd = {"user": user, "password": pw}
+        except access.CredentialsError as e:
+            raise BusError(str(e)) from None
         conf["transport"]["auth"] = {"usrpwd": usrpwd}
     if cfg.access_control is not None and role == "router":
         conf["access_control"] = cfg.access_control

@@ -5,5 +5,6 @@ COMMAND_MODULES: list[str] = [
     "stack",  # up, down
     "operator",  # status, start, abort, pause, resume
     "recording",  # record, recover, replay
+    "view",  # the live view (Foxglove)
     "sim",  # sim <subcommand>: emulators, worlds, datasets
 ]
