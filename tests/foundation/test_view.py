@@ -21,7 +21,7 @@ async def advertised(port: int, want: set[str], timeout: float = 20) -> dict[str
         while time.monotonic() < end and not want <= set(seen):
             try:
                 raw = await asyncio.wait_for(ws.recv(), timeout=1)
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 continue
             if isinstance(raw, str):
                 msg = json.loads(raw)
