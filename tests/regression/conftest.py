@@ -1,0 +1,14 @@
+import pytest
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--update-refs", action="store_true",
+                     help="regenerate regression references (only on a full run of tests/regression)")
+
+
+@pytest.fixture
+def update_refs(request: pytest.FixtureRequest) -> bool:
+    flag = bool(request.config.getoption("--update-refs"))
+    if flag and request.config.args and any("::" in a for a in request.config.args):
+        pytest.fail("--update-refs regenerates references only on a full run, not a single test")
+    return flag
