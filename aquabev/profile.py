@@ -151,3 +151,27 @@ def load(name_or_path: str | os.PathLike[str] | None = None) -> Profile:
 
 def to_dict(prof: Profile) -> dict[str, Any]:
     return msgspec.to_builtins(prof)
+
+
+def merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """Deep-merge `over` into a copy of `base` (tables merge, everything else replaces)."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def derive(name_or_path: str, overrides: dict[str, Any], out_path: Path) -> Profile:
+    """Write a profile derived from another with overrides (validated) to out_path and load it."""
+    import tomli_w
+
+    src = resolve(name_or_path)
+    try:
+        data = tomllib.loads(src.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise ProfileError(f"{src}: {e}") from None
+    data = merge(data, overrides)
+    data["name"] = data.get("name") or src.stem
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    out_path.write_text(tomli_w.dumps(data))
+    return load(out_path)

@@ -1,0 +1,186 @@
+"""`aquabev dry-run`: the whole stack closed-loop against the simulator, through the operator path.
+
+Derives a profile from `sim` (world, front end, speed, time limit, recording path), starts it with the
+launcher as a separate process, waits for every service, starts the exploration with the same query
+`aquabev start` sends, follows `mission/status` until the mission ends or the limit passes, stops the
+stack, and writes the recording, a report folder and the metrics."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from aquabev import profile as profile_mod
+from aquabev.errors import CliError
+from bus import messages
+from bus.session import Bus, BusError, QueryTimeout
+
+FRONTENDS = ("aquabev-nav", "aquabev", "depth", "oracle")
+END_STATES = ("DONE", "ABORTED")
+
+
+@dataclass
+class DryRunOptions:
+    world: str = "L-1"
+    frontend: str = "aquabev-nav"
+    time_limit_s: float = 180.0
+    speed: float = 1.0
+    out_dir: Path = Path("runs/dry-run")
+    profile: str = "sim"
+    quiet: bool = False
+
+
+def overrides(opts: DryRunOptions, base: profile_mod.Profile) -> dict[str, Any]:
+    rec = str((opts.out_dir / "recording.mcap").resolve())
+    procs = []
+    for p in base.processes:
+        d = profile_mod.to_dict(p)
+        if p.module == "bus.record_service":
+            d["args"] = [rec]
+        procs.append(d)
+    over: dict[str, Any] = {"processes": procs}
+    if base.sim is not None:  # type: ignore[attr-defined]
+        over["sim"] = {"world": opts.world, "speed": opts.speed}
+    if base.perception is not None:  # type: ignore[attr-defined]
+        over["perception"] = {"frontend": opts.frontend}
+    if base.mission is not None:  # type: ignore[attr-defined]
+        over["mission"] = {"time_limit_s": opts.time_limit_s}
+    return over
+
+
+class DryRun:
+    def __init__(self, opts: DryRunOptions):
+        if opts.frontend not in FRONTENDS:
+            raise CliError(f"--frontend: expected one of {', '.join(FRONTENDS)}, found {opts.frontend!r}", 2)
+        if opts.speed <= 0:
+            raise CliError(f"--speed must be positive, found {opts.speed}", 2)
+        self.opts = opts
+        base = profile_mod.load(opts.profile)
+        opts.out_dir.mkdir(parents=True, exist_ok=True)
+        self.profile_path = opts.out_dir / "profile.toml"
+        self.prof = profile_mod.derive(opts.profile, overrides(opts, base), self.profile_path)
+        self.status: messages.MissionStatus | None = None
+        self.truth: messages.SimTruth | None = None
+        self.sim_ns = 0
+        self._lock = threading.Lock()
+
+    def say(self, text: str) -> None:
+        if not self.opts.quiet:
+            print(f"[dry-run] {text}", file=sys.stderr, flush=True)
+
+    def _wait_services(self, bus: Bus, timeout_s: float) -> None:
+        want = {p.name for p in self.prof.processes if p.enabled}
+        end = time.monotonic() + timeout_s
+        alive: set[str] = set()
+        while time.monotonic() < end:
+            alive = bus.alive_services(0.5)
+            if want <= alive:
+                return
+            time.sleep(0.5)
+        raise CliError(
+            f"services did not come up within {timeout_s:.0f} s: missing {', '.join(sorted(want - alive))}"
+            f" (logs in {self.opts.out_dir / 'logs'})",
+            1,
+        )
+
+    def _start_mission(self, bus: Bus, timeout_s: float) -> dict[str, Any]:
+        body = {"time_limit_s": self.opts.time_limit_s}
+        end = time.monotonic() + timeout_s
+        last: dict[str, Any] = {}
+        while time.monotonic() < end:
+            try:
+                last = bus.query("mission/cmd/start", body, timeout_s=5.0)
+            except QueryTimeout:
+                continue
+            if "error" not in last:
+                return last
+            time.sleep(1.0)  # preflight may need a moment: a pose, a perception frame
+        raise CliError(f"the mission refused to start: {last.get('error', 'no answer')}", 1)
+
+    def run(self) -> dict[str, Any]:
+        o = self.opts
+        logs = o.out_dir / "logs"
+        self.say(f"starting the stack ({self.profile_path}), logs in {logs}")
+        launcher = subprocess.Popen(
+            [sys.executable, "-m", "aquabev", "up", str(self.profile_path), "--logs", str(logs)],
+            stdout=subprocess.DEVNULL,
+            stderr=open(logs.parent / "launcher.log", "wb"),  # noqa: SIM115
+        )
+        t_wall0 = time.monotonic()
+        result: dict[str, Any] = {}
+        try:
+            bus = Bus.open(self.prof.bus, retry_s=30.0)
+        except BusError:
+            launcher.terminate()
+            raise
+        try:
+            bus.subscribe("mission/status", lambda _t, m, _r: self._set("status", m))
+            bus.subscribe("sim/truth", lambda _t, m, _r: self._set("truth", m))
+            bus.subscribe("sim/clock", lambda _t, m, _r: self._set("sim_ns", m.stamp_ns))
+            self._wait_services(bus, 120.0)
+            self.say("all services alive; starting the exploration")
+            self._start_mission(bus, 60.0)
+            t_sim0 = self.sim_ns
+            wall_limit = o.time_limit_s / o.speed * 3 + 120
+            while time.monotonic() - t_wall0 < wall_limit:
+                if launcher.poll() is not None:
+                    raise CliError(f"the launcher exited early (see {logs.parent / 'launcher.log'})", 1)
+                st = self.status
+                if st is not None and st.state in END_STATES and st.mission_id:
+                    break
+                if self.sim_ns and (self.sim_ns - t_sim0) / 1e9 > o.time_limit_s + 60:
+                    self.say("time limit passed without the mission ending; aborting")
+                    bus.query("mission/cmd/abort", {"reason": "dry-run time limit"}, timeout_s=5)
+                    break
+                time.sleep(0.5)
+            st = self.status
+            result = self.metrics(st, time.monotonic() - t_wall0, (self.sim_ns - t_sim0) / 1e9)
+        finally:
+            try:
+                bus.query("launcher/cmd/stop", {}, timeout_s=5)
+            except (QueryTimeout, BusError):
+                launcher.terminate()
+            bus.close()
+            try:
+                launcher.wait(60)
+            except subprocess.TimeoutExpired:
+                launcher.kill()
+        from aquabev.report import write_report
+
+        rec = o.out_dir / "recording.mcap"
+        if rec.exists():
+            write_report(rec, o.out_dir / "report")
+        result["recording"] = str(rec)
+        result["report"] = str(o.out_dir / "report")
+        (o.out_dir / "metrics.json").write_text(json.dumps(result, indent=2))
+        return result
+
+    def _set(self, what: str, value: Any) -> None:
+        with self._lock:
+            setattr(self, what, value)
+
+    def metrics(self, st: messages.MissionStatus | None, wall_s: float, sim_s: float) -> dict[str, Any]:
+        if st is None:
+            raise CliError("no mission/status was received", 1)
+        return {
+            "world": self.opts.world,
+            "frontend": self.opts.frontend,
+            "state": st.state,
+            "coverage_pct": st.coverage_pct,
+            "targets_covered": st.targets_covered,
+            "targets_total": st.targets_total,
+            "time_s": st.elapsed_s,
+            "collisions": st.collisions,
+            "vlm_calls": st.vlm_calls,
+            "deviations": st.deviations,
+            "explored_area_m2": st.explored_area_m2,
+            "wall_s": round(wall_s, 1),
+            "sim_s": round(sim_s, 1),
+            "real_time_factor": round(sim_s / wall_s, 2) if wall_s > 0 else None,
+        }
