@@ -133,8 +133,6 @@ class MddpConfig(_S):
 
 
 class ExecutorConfig(_S):
-    time_limit_s: float = 900.0  # mission time limit: exploring ends, the vehicle returns
-    depth_m: float = 1.0  # mission depth (down positive)
     depth_tolerance_m: float = 0.2
     surface_depth_m: float = 0.3
     arming_timeout_s: float = 60.0
@@ -150,16 +148,19 @@ class ExecutorConfig(_S):
     setpoint_valid_s: float = 0.5
     sonar_collision_m: float = 0.3  # a sonar return closer than this is a proximity (collision) event
 
-    def __post_init__(self) -> None:
-        _positive("time_limit_s", self.time_limit_s)
-        if self.depth_m < 0:
-            raise ValueError(f"depth_m: expected a depth >= 0 (down positive), found {self.depth_m}")
-
 
 class MissionConfig(_S):
+    # The defaults of mission/cmd/start's optional parameters (the dry run overrides time_limit_s).
+    time_limit_s: float = 900.0  # mission time limit: exploring ends, the vehicle returns
+    depth_m: float = 1.0  # mission depth (down positive)
     maps: MapConfig = msgspec.field(default_factory=MapConfig)
     targets: TargetConfig = msgspec.field(default_factory=TargetConfig)
     planner: PlannerConfig = msgspec.field(default_factory=PlannerConfig)
     verifier: VerifierConfig = msgspec.field(default_factory=VerifierConfig)
     mddp: MddpConfig = msgspec.field(default_factory=MddpConfig)
     executor: ExecutorConfig = msgspec.field(default_factory=ExecutorConfig)
+
+    def __post_init__(self) -> None:
+        _positive("time_limit_s", self.time_limit_s)
+        if self.depth_m < 0:
+            raise ValueError(f"depth_m: expected a depth >= 0 (down positive), found {self.depth_m}")

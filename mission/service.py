@@ -70,7 +70,7 @@ def parse_start(body: dict[str, Any], cfg: MissionConfig) -> MissionParams:
             raise BadRequest(f"{key}: expected a number, found {v!r}")
         return float(v)
 
-    limit, depth = num("time_limit_s", cfg.executor.time_limit_s), num("depth_m", cfg.executor.depth_m)
+    limit, depth = num("time_limit_s", cfg.time_limit_s), num("depth_m", cfg.depth_m)
     if limit <= 0:
         raise BadRequest(f"time_limit_s: expected a positive number, found {limit}")
     if depth < 0:
@@ -303,7 +303,7 @@ class MissionService(Service):
 
     def _depth(self) -> float:
         p = self.executor.params
-        return p.depth_m if p is not None else self.cfg.executor.depth_m
+        return p.depth_m if p is not None else self.cfg.depth_m
 
     # --- the 10 Hz loop -------------------------------------------------------------------------
     def control(self) -> None:
