@@ -46,9 +46,7 @@ def test_reaches_the_goal_around_an_obstacle_without_entering_inflated_cells() -
         assert abs(r.v) <= CFG.v_max + 1e-9 and abs(r.w) <= CFG.w_max + 1e-9
         s = step_unicycle(s, r.v, r.w, 0.1, CFG)
         c = SPEC.cell_of(s.x, s.y)
-        assert c is not None and not inflated[c], (
-            f"entered an inflated obstacle cell at ({s.x:.2f}, {s.y:.2f})"
-        )
+        assert c is not None and not inflated[c], f"entered an inflated obstacle cell at ({s.x:.2f}, {s.y:.2f})"
         visited.append((s.x, s.y))
         if math.hypot(s.x - 8.0, s.y) < 0.3:
             break

@@ -30,9 +30,7 @@ def completion(content: str) -> dict[str, Any]:
         "object": "chat.completion",
         "created": 1,
         "model": "test-vlm",
-        "choices": [
-            {"index": 0, "finish_reason": "stop", "message": {"role": "assistant", "content": content}}
-        ],
+        "choices": [{"index": 0, "finish_reason": "stop", "message": {"role": "assistant", "content": content}}],
         "usage": {"prompt_tokens": 10, "completion_tokens": 10, "total_tokens": 20},
     }
 
@@ -105,9 +103,7 @@ def context() -> DecisionContext:
 
 
 def test_protocol_request_carries_the_map_image_and_task_and_reads_the_waypoint(endpoint: Endpoint) -> None:
-    endpoint.script = [
-        ("json", completion('Going to target 2.\n```json\n{"x": 3.0, "y": 1.0, "reason": "#2"}\n```'))
-    ]
+    endpoint.script = [("json", completion('Going to target 2.\n```json\n{"x": 3.0, "y": 1.0, "reason": "#2"}\n```'))]
     p = planner(endpoint)
     wp = p.propose(context())
     assert wp is not None and (wp.x, wp.y, wp.source, wp.note) == (3.0, 1.0, "vlm", "#2")
@@ -143,9 +139,7 @@ def test_protocol_waypoint_as_a_list_is_read(endpoint: Endpoint) -> None:
     ],
     ids=["prose", "truncated", "strings", "outside", "no-xy", "no-choices", "html"],
 )
-def test_protocol_malformed_answers_are_counted_and_fall_back_to_offline(
-    endpoint: Endpoint, answer: Any
-) -> None:
+def test_protocol_malformed_answers_are_counted_and_fall_back_to_offline(endpoint: Endpoint, answer: Any) -> None:
     endpoint.script = [answer, answer]
     p = planner(endpoint, retries=1)
     wp = p.propose(context())

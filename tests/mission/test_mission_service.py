@@ -122,9 +122,7 @@ def test_a_mission_arms_explores_pauses_and_aborts(mission_proc, bus_client) -> 
     try:
         ask(bus, "mission/cmd/status")
         r = wait_for(
-            lambda: (
-                (x := ask(bus, "mission/cmd/start", {"time_limit_s": 120, "depth_m": 1.0})).get("ok") and x
-            ),
+            lambda: (x := ask(bus, "mission/cmd/start", {"time_limit_s": 120, "depth_m": 1.0})).get("ok") and x,
             timeout_s=30,
             period_s=0.5,
         )
@@ -136,11 +134,7 @@ def test_a_mission_arms_explores_pauses_and_aborts(mission_proc, bus_client) -> 
         assert sp.velocity is not None and sp.yaw_rate is not None and sp.valid_until_ns > sp.stamp_ns
         assert wait_for(lambda: got["map/structure"], 20)
         g = got["map/structure"][-1]
-        assert (
-            g.frame_id == "world"
-            and g.fields[0].name == "structure"
-            and max(np.frombuffer(g.data, np.float32)) == 1
-        )
+        assert g.frame_id == "world" and g.fields[0].name == "structure" and max(np.frombuffer(g.data, np.float32)) == 1
         assert wait_for(lambda: got["mission/status"], 20)
         st: MissionStatus = got["mission/status"][-1]
         assert st.mission_id == r["mission_id"] and st.explored_area_m2 > 30
@@ -173,9 +167,7 @@ def test_a_restart_mid_mission_reloads_the_maps_and_comes_back_paused(router, bu
     proc = launch()
     try:
         ask(bus, "mission/cmd/status")
-        r = wait_for(
-            lambda: (x := ask(bus, "mission/cmd/start", {})).get("ok") and x, timeout_s=30, period_s=0.5
-        )
+        r = wait_for(lambda: (x := ask(bus, "mission/cmd/start", {})).get("ok") and x, timeout_s=30, period_s=0.5)
         assert r
         assert wait_for(lambda: ask(bus, "mission/cmd/status")["state"] == "EXPLORING", 30)
         fused = ask(bus, "mission/cmd/status")["maps"]["frames_fused"]
