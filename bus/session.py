@@ -9,14 +9,15 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import threading
+import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import zenoh
 
-from bus import codec, topics
+from bus import access, codec, topics
 from bus.config import BusConfig
 
 Handler = Callable[[str, Any, int], None]  # (topic, message, receive wall ns)
@@ -28,21 +29,6 @@ class BusError(RuntimeError):
 
 class QueryTimeout(BusError):
     """Nobody answered a query within its timeout."""
-
-
-def _password(auth: Any) -> str:
-    pw = os.environ.get(auth.password_env, "")
-    if not pw and auth.password_file:
-        try:
-            pw = Path(os.path.expanduser(auth.password_file)).read_text().strip()
-        except OSError as e:
-            raise BusError(f"cannot read the bus password file {auth.password_file}: {e.strerror}") from None
-    if not pw:
-        raise BusError(
-            f"bus authentication for user {auth.user!r} needs a password: set ${auth.password_env}"
-            " or [bus.auth].password_file"
-        )
-    return pw
 
 
 def zenoh_config(cfg: BusConfig, role: str = "client", listen: list[str] | None = None) -> dict[str, Any]:
@@ -59,14 +45,17 @@ def zenoh_config(cfg: BusConfig, role: str = "client", listen: list[str] | None 
         conf["connect"] = {"endpoints": [cfg.router]}
         conf["listen"] = {"endpoints": []}
     if cfg.auth is not None:
-        usrpwd: dict[str, Any] = {}
-        if role == "router":
-            if cfg.auth.dictionary_file:
-                usrpwd["dictionary_file"] = os.path.expanduser(cfg.auth.dictionary_file)
-            usrpwd["user"] = cfg.auth.user
-            usrpwd["password"] = _password(cfg.auth)
-        else:
-            usrpwd = {"user": cfg.auth.user, "password": _password(cfg.auth)}
+        try:
+            if role == "router":
+                users = access.read_credentials(cfg.auth.credentials_file)
+                usrpwd = {"dictionary_file": os.path.expanduser(cfg.auth.credentials_file)}
+                if cfg.roles is not None:
+                    conf["access_control"] = access.role_acl(cfg.vehicle, cfg.roles, list(users))
+            else:
+                user, pw = access.identity(cfg.auth)
+                usrpwd = {"user": user, "password": pw}
+        except access.CredentialsError as e:
+            raise BusError(str(e)) from None
         conf["transport"]["auth"] = {"usrpwd": usrpwd}
     if cfg.access_control is not None and role == "router":
         conf["access_control"] = cfg.access_control
@@ -75,13 +64,25 @@ def zenoh_config(cfg: BusConfig, role: str = "client", listen: list[str] | None 
     return conf
 
 
-def open_session(cfg: BusConfig, role: str = "client", listen: list[str] | None = None) -> zenoh.Session:
-    conf = zenoh.Config.from_json5(json.dumps(zenoh_config(cfg, role, listen)))
-    try:
-        return zenoh.open(conf)
-    except zenoh.ZError as e:
-        where = cfg.router
-        raise BusError(f"cannot open a Zenoh {role} session ({where}): {e}") from None
+def _clean(err: object) -> str:
+    """Zenoh errors end in Rust source locations; users need the sentence, not the path."""
+    return re.sub(r"\s+at /\S+", "", str(err)).strip()
+
+
+def open_session(
+    cfg: BusConfig, role: str = "client", listen: list[str] | None = None, retry_s: float = 0.0
+) -> zenoh.Session:
+    """Open a session; a client retries for retry_s seconds while the router is not up yet."""
+    conf_json = json.dumps(zenoh_config(cfg, role, listen))
+    deadline = time.monotonic() + retry_s
+    while True:
+        try:
+            return zenoh.open(zenoh.Config.from_json5(conf_json))
+        except zenoh.ZError as e:
+            if role == "client" and time.monotonic() < deadline:
+                time.sleep(0.2)
+                continue
+            raise BusError(f"cannot open a Zenoh {role} session ({cfg.router}): {_clean(e)}") from None
 
 
 def _qos(topic: str) -> dict[str, Any]:
@@ -104,7 +105,11 @@ class Publisher:
             from zenoh import ext
 
             self._pub: Any = ext.declare_advanced_publisher(
-                bus.session, zkey, encoding=self._enc, cache=ext.CacheConfig(1), publisher_detection=True,
+                bus.session,
+                zkey,
+                encoding=self._enc,
+                cache=ext.CacheConfig(1),
+                publisher_detection=True,
                 **_qos(topic),
             )
         else:
@@ -133,8 +138,8 @@ class Bus:
         self.decode_errors = 0
 
     @classmethod
-    def open(cls, cfg: BusConfig) -> Bus:
-        return cls(open_session(cfg), cfg.vehicle, cfg)
+    def open(cls, cfg: BusConfig, retry_s: float = 0.0) -> Bus:
+        return cls(open_session(cfg, retry_s=retry_s), cfg.vehicle, cfg)
 
     def key(self, topic: str) -> str:
         return topics.key(self.vehicle, topic)
@@ -160,7 +165,6 @@ class Bus:
         A payload that does not decode is counted and passed to on_error, never raised.
         """
         schema = None if raw else topics.schema_of(topic)
-        import time
 
         def cb(sample: zenoh.Sample) -> None:
             name = topics.name_of(self.vehicle, str(sample.key_expr))
@@ -182,7 +186,7 @@ class Bus:
         if t is not None and t.latched:
             from zenoh import ext
 
-            sub = ext.declare_advanced_subscriber(
+            sub: Any = ext.declare_advanced_subscriber(
                 self.session, zkey, cb, history=ext.HistoryConfig(detect_late_publishers=True, max_samples=1)
             )
         else:
@@ -213,7 +217,9 @@ class Bus:
         """Ask a queryable; returns its JSON reply (possibly an error reply). Raises QueryTimeout."""
         timeout = self.cfg.query_timeout_s if timeout_s is None else timeout_s
         replies = self.session.get(
-            self.key(name), payload=codec.encode_json(body or {}), timeout=timeout,
+            self.key(name),
+            payload=codec.encode_json(body or {}),
+            timeout=timeout,
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
         for reply in replies:

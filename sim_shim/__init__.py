@@ -1,1 +1,2 @@
-"""Stand-ins for hardware: emulators, simulator, replay. Never imported by a component."""
+"""Everything that stands in for hardware: MCAP replay, the simulator, the ArduSub and Sonar 3D-15
+emulators, ground truth. No component imports this package."""
