@@ -37,9 +37,7 @@ class VehicleService(Service):
         super().__init__("vehicle", bus, clock, config)
         self.vcfg: VehicleConfig = self.profile.vehicle or VehicleConfig()
         v = self.vcfg
-        self.decoder = TelemetryDecoder(
-            v.target_system, v.target_component, v.surface_pressure_pa, v.baro_spec_grav
-        )
+        self.decoder = TelemetryDecoder(v.target_system, v.target_component, v.surface_pressure_pa, v.baro_spec_grav)
         self.ekf = PoseEkf(v.ekf)
         self.safety = SafetyCore(v.safety)
         if link is None:
@@ -83,20 +81,22 @@ class VehicleService(Service):
                 ev: LinkEvent = self.link.events.get_nowait()
             except queue.Empty:
                 break
-            level = {"up": "info", "lost": "warning", "error": "error"}.get(ev.kind, "info")
-            if ev.kind == "command" and ev.text.startswith(("message interval", "request message")):
-                level = "debug"  # periodic rate requests
-            self.log(level, f"link {ev.kind}" + (f": {ev.text}" if ev.text else ""))
             self.count(f"link_{ev.kind}")
+            if (
+                ev.kind == "command"
+                and ev.text.startswith(("message interval", "request message"))
+                and ev.text.endswith(": ACCEPTED")
+            ):
+                continue  # periodic rate requests: counted, not logged
+            level = {"up": "info", "lost": "warning", "error": "error"}.get(ev.kind, "info")
+            self.log(level, f"link {ev.kind}" + (f": {ev.text}" if ev.text else ""))
         if self.dvl is not None:
             while True:
                 try:
                     rep = self.dvl.reports.get_nowait()
                 except queue.Empty:
                     break
-                self.ekf.update_dvl(
-                    self.clock.now_ns(), rep.velocity, max(rep.fom, self.vcfg.ekf.dvl_std_m_s)
-                )
+                self.ekf.update_dvl(self.clock.now_ns(), rep.velocity, max(rep.fom, self.vcfg.ekf.dvl_std_m_s))
 
     def _on_mavlink(self, msg: Any, t: int) -> None:
         typ = msg.get_type()
