@@ -219,6 +219,7 @@ class Launcher:
         finally:
             self.stop_children()
             pf.unlink(missing_ok=True)
+            time.sleep(0.5)  # let the reply to `launcher/cmd/stop` and the last state leave before the router goes
             self.bus.close()
             if self.router:
                 self.router.close()

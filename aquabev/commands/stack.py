@@ -41,14 +41,16 @@ def down(args: argparse.Namespace) -> int:
     from bus.session import Bus, BusError, QueryTimeout
 
     prof = profile_mod.load(args.profile)
+    why = ""
     try:
         with Bus.open(prof.bus) as bus:
             reply = bus.query("launcher/cmd/stop", {}, timeout_s=prof.bus.query_timeout_s)
             if "error" not in reply:
                 print(f"stopping: {', '.join(reply.get('stopping', []))}")
                 return 0
-    except (BusError, QueryTimeout):
-        pass
+            why = f"launcher/cmd/stop: {reply['error']}"
+    except (BusError, QueryTimeout) as e:
+        why = str(e)
     pf = pidfile(prof)
     if pf.exists():  # the launcher's bus is gone but its process may not be
         pid = int(pf.read_text())
@@ -61,4 +63,4 @@ def down(args: argparse.Namespace) -> int:
         except ProcessLookupError:
             return 0
         return 0
-    raise CliError(f"no stack is running on {prof.bus.router}", 1)
+    raise CliError(f"no stack is running on {prof.bus.router} ({why}; no pidfile {pf})", 1)
