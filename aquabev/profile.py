@@ -153,7 +153,7 @@ def load(name_or_path: str | os.PathLike[str] | None = None) -> Profile:
     return prof
 
 
-def to_dict(prof: Profile) -> dict[str, Any]:
+def to_dict(prof: Any) -> dict[str, Any]:
     return msgspec.to_builtins(prof)
 
 

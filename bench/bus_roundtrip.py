@@ -45,8 +45,13 @@ def main() -> None:
         port = so.getsockname()[1]
     ep = f"tcp/127.0.0.1:{port}"
     router = open_session(BusConfig(router=ep), role="router")
-    child = subprocess.Popen([sys.executable, __file__, "--echo", ep], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                             text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
+    child = subprocess.Popen(
+        [sys.executable, __file__, "--echo", ep],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+    )
     assert child.stdout and child.stdout.readline().strip() == "READY"
     s = open_session(BusConfig(router=ep))
     got = threading.Event()
@@ -80,8 +85,10 @@ def main() -> None:
         while count[0] < n and time.perf_counter() < end:
             time.sleep(0.001)
         dt = time.perf_counter() - t0
-        print(f"{size:>7} B: round trip median {statistics.median(rtts):.0f} us, p99 {rtts[int(0.99 * len(rtts))]:.0f} us;"
-              f" echoed throughput {count[0] / dt:.0f} msg/s ({count[0] * size / dt / 1e6:.1f} MB/s)")
+        print(
+            f"{size:>7} B: round trip median {statistics.median(rtts):.0f} us, p99 {rtts[int(0.99 * len(rtts))]:.0f} us;"
+            f" echoed throughput {count[0] / dt:.0f} msg/s ({count[0] * size / dt / 1e6:.1f} MB/s)"
+        )
     child.stdin.write("\n")  # type: ignore[union-attr]
     child.stdin.flush()  # type: ignore[union-attr]
     child.wait(5)
