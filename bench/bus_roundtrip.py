@@ -86,7 +86,8 @@ def main() -> None:
             time.sleep(0.001)
         dt = time.perf_counter() - t0
         print(
-            f"{size:>7} B: round trip median {statistics.median(rtts):.0f} us, p99 {rtts[int(0.99 * len(rtts))]:.0f} us;"
+            f"{size:>7} B: round trip median {statistics.median(rtts):.0f} us,"
+            f" p99 {rtts[int(0.99 * len(rtts))]:.0f} us;"
             f" echoed throughput {count[0] / dt:.0f} msg/s ({count[0] * size / dt / 1e6:.1f} MB/s)"
         )
     child.stdin.write("\n")  # type: ignore[union-attr]
