@@ -105,7 +105,8 @@ def service(world: str, seconds: float) -> None:
 
     bus.subscribe("sim/clock", on_clock)
     bus.subscribe("camera/image", on_image)
-    proc = subprocess.Popen([sys.executable, "-m", "sim_shim", "--world", world, "--speed", "0"], cwd=REPO,
+    proc = subprocess.Popen([sys.executable, "-m", "sim_shim", "--world", world, "--speed", "0",
+                             "--autopilot", "none"], cwd=REPO,
                             env=child_env(ep), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         while True:

@@ -33,6 +33,10 @@ class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     truth_rate_hz: float = 10.0
     clock_rate_hz: float = 100.0  # sim/clock messages per simulated second
     seed: int = 0  # sensor noise
+    # "ardusub": the ArduSub emulator runs inside the simulator and flies the MuJoCo vehicle over MAVLink on
+    # autopilot_mavlink (then the standalone `ardusub` process must not run); "none": nothing flies it.
+    autopilot: Literal["none", "ardusub"] = "none"
+    autopilot_mavlink: list[str] = msgspec.field(default_factory=lambda: ["udpout:127.0.0.1:14550"])
 
     def __post_init__(self) -> None:
         for name in ("camera_rate_hz", "physics_dt_s", "truth_rate_hz", "clock_rate_hz"):

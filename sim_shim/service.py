@@ -56,6 +56,12 @@ class SimService(Service):
         super().__init__("sim_shim", bus, clock if clock is not None else FollowedClock("manual"), config)
         self.cfg: SimConfig = getattr(self.profile, "sim", None) or SimConfig()
         self.sim = Simulator(self.cfg, start_ns=start_ns if start_ns is not None else time.time_ns())
+        self.autopilot = None
+        if command_source is None and self.cfg.autopilot == "ardusub":
+            from sim_shim.embedded_ardusub import EmbeddedArduSub
+
+            self.autopilot = EmbeddedArduSub(self.sim, self.cfg.autopilot_mavlink)
+            command_source = self.autopilot
         self.command_source = command_source
         self.tick_s = 1.0 / self.cfg.clock_rate_hz
         self._next: dict[str, int] = {}
@@ -77,7 +83,8 @@ class SimService(Service):
         self._wall0, self._sim0 = time.monotonic_ns(), self.sim.t_ns
         self.publish("camera/calibration", calibration(self.sim.t_ns, self.cfg))
         self.log("info", f"world {self.sim.world.id}: {len(self.sim.world.structures)} structures, "
-                         f"{len(self.sim.world.targets)} target clusters; speed cap {self.cfg.speed:g}")
+                         f"{len(self.sim.world.targets)} target clusters; speed cap {self.cfg.speed:g}; "
+                         f"autopilot {self.cfg.autopilot}")
 
     def tick(self) -> None:
         """One clock tick of simulated time: physics, then whatever sensors are due, then pacing."""
@@ -110,6 +117,8 @@ class SimService(Service):
         self._call(self.tick)
 
     def on_stop(self) -> None:
+        if self.autopilot is not None:
+            self.autopilot.close()
         self.sim.close()
 
 
@@ -118,6 +127,9 @@ def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None)
     ap.add_argument("--profile", help="profile name or path (default: $AQUABEV_PROFILE, else sim)")
     ap.add_argument("--world", help="world id, overriding [sim].world (e.g. L-3, pool)")
     ap.add_argument("--speed", type=float, help="cap on sim time per wall time (1.0 real time, 0 unlimited)")
+    ap.add_argument("--autopilot", choices=["none", "ardusub"], help="overriding [sim].autopilot")
+    ap.add_argument("--mavlink", action="append", metavar="CONN",
+                    help="emulator MAVLink endpoint (repeatable), overriding [sim].autopilot_mavlink")
     args = ap.parse_args(sys.argv[1:] if bus is None else [])
     import msgspec
 
@@ -133,6 +145,10 @@ def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None)
             over["world"] = args.world
         if args.speed is not None:
             over["speed"] = args.speed
+        if args.autopilot is not None:
+            over["autopilot"] = args.autopilot
+        if args.mavlink:
+            over["autopilot_mavlink"] = args.mavlink
         if over:
             sim_cfg = msgspec.structs.replace(sim_cfg, **over)
             sim_cfg.__post_init__()

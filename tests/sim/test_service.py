@@ -23,7 +23,8 @@ def test_service_publishes_clock_camera_and_truth(router: str, bus_client) -> No
 
     for t in got:
         bus.subscribe(t, on)
-    proc = subprocess.Popen([sys.executable, "-m", "sim_shim", "--world", "pool", "--speed", "0"], cwd=REPO,
+    proc = subprocess.Popen([sys.executable, "-m", "sim_shim", "--world", "pool", "--speed", "0",
+                             "--autopilot", "none"], cwd=REPO,
                             env=child_env(router), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         assert wait_for(lambda: len(got["camera/image"]) >= 5 and len(got["sim/truth"]) >= 3, timeout_s=90), (
