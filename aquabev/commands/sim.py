@@ -6,7 +6,9 @@ import argparse
 import importlib
 
 # Modules with register(subparsers) adding one `aquabev sim <name>` each. Imports stay light.
-SIM_MODULES: list[str] = []
+SIM_MODULES: list[str] = [
+    "sim_shim.sonar3d15.cli",
+]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
