@@ -10,7 +10,8 @@ def cli(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m sonar_driver",
         description="Configure the Water Linked Sonar 3D-15 over HTTP, receive its UDP range images"
-        " and publish sonar/range_image, sonar/points and the sonar mount on tf. Settings: the profile's [sonar] table.",
+        " and publish sonar/range_image, sonar/points and the sonar mount on tf."
+        " Settings: the profile's [sonar] table.",
     )
     ap.add_argument("--profile", help="profile name or path (default: $AQUABEV_PROFILE, else sim)")
     args = ap.parse_args(argv)
