@@ -106,7 +106,8 @@ class Sonar3D15Emulator:
 
     def stop(self) -> None:
         self._stop.set()
-        self.http.shutdown()
+        if self._threads:  # shutdown() waits for serve_forever(), so only after start()
+            self.http.shutdown()
         self.http.server_close()
         for t in self._threads:
             t.join(2.0)

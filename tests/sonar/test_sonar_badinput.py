@@ -1,4 +1,4 @@
-"""Bad input: random bytes and mutated real packets never raise and are all counted; damaged streams resync."""
+"""Bad input: random bytes and mutated real packets never raise and are counted; damaged streams resync."""
 
 from __future__ import annotations
 
@@ -135,10 +135,10 @@ def test_stream_with_damage_in_the_middle_is_read_past_it() -> None:
     seqs = sorted({r.packet.image.sequence_id for r in recs if r.packet.image is not None})
     assert seqs == list(range(4448, 4454))
     # and the CLI says so
-    from tests.conftest import run_cli
-
     import json
     import tempfile
+
+    from tests.conftest import run_cli
 
     with tempfile.NamedTemporaryFile(suffix=".sonar") as f:
         f.write(stream)

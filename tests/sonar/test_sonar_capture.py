@@ -32,7 +32,7 @@ def test_capture_has_12_packets_6_range_images_with_the_fact_sheet_values() -> N
         assert (im.fov_h_deg, im.fov_v_deg) == (90.0, 40.0)
         assert im.range_m == 15.0 and im.speed_of_sound == 1491.0 and im.frequency == 5
         assert 10037 <= im.valid_pixels <= 10976
-        assert 2266 <= int(im.pixels[im.pixels > 0].min()) and int(im.pixels.max()) <= 16482
+        assert int(im.pixels[im.pixels > 0].min()) >= 2266 and int(im.pixels.max()) <= 16482
     assert ranges[0].device_time_ns == 1716815835_840639990
     assert recs[0].length == 16575
 
