@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from wlsonar import range_image_protocol as rip
 
+from sonar_driver.varint import pixels_u32
+
 MAGICS = (b"RIP1", b"RIP2")
 HEADER_LEN = 8
 MIN_LEN = 12
@@ -90,8 +92,10 @@ def _image(msg: object) -> SonarImage:
         raise ValueError(f"image size {w}x{h} is not plausible")
     if len(raw) != n:
         raise ValueError(f"{len(raw)} pixels for a {w}x{h} image")
+    pixels: np.ndarray
     if kind == "range_image":
-        arr32 = np.array(raw, dtype=np.uint32)
+        fast = pixels_u32(msg)
+        arr32 = fast if fast is not None and fast.size == n else np.array(raw, dtype=np.uint64)
         if n and int(arr32.max()) > 0xFFFF:
             raise ValueError("range pixel above 16 bits")
         pixels = arr32.astype(np.uint16).reshape(h, w)

@@ -93,7 +93,7 @@ class RecordingSource:
         self.start_ns: int | None = None
         self.index = 0  # position in the schedule since start_ns, across loops
         self.sent = 0  # shots sent: sequence ids continue from the recording's first
-        self.first_seq = int(self.shots[0].messages[0].header.sequence_id)
+        self.first_seq = int(self.shots[0].messages[0].header.sequence_id)  # type: ignore[attr-defined]
 
     def due(self, now_ns: int, settings: AcousticSettings) -> list[bytes]:
         if self.start_ns is None:
