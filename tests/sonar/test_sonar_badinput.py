@@ -157,3 +157,16 @@ def test_stream_resyncs_after_any_garbage(pre: bytes, idx: int, post: bytes) -> 
     good = [r for r in recs if r.packet.ok]
     assert [r.length for r in good][-1] == len(PACKETS[(idx + 1) % 12])
     assert any(r.length == len(PACKETS[idx]) and r.packet.ok for r in good)
+
+
+def test_packed_varint_decoder_matches_protobuf_and_rejects_malformed() -> None:
+    from wlsonar import range_image_protocol as rip
+
+    from sonar_driver.varint import decode_packed, packed_field, pixels_u32
+
+    ri = rip.RangeImage(width=4, height=1)
+    ri.image_pixel_data.extend([0, 127, 128, 65535])
+    assert pixels_u32(ri).tolist() == [0, 127, 128, 65535]  # type: ignore[union-attr]
+    assert packed_field(ri.SerializeToString(), 10) == bytes([0, 127, 0x80, 1, 0xFF, 0xFF, 3])
+    assert decode_packed(bytes([0x80])) is None  # ends inside a varint
+    assert decode_packed(bytes([0xFF] * 6 + [1])) is None  # longer than 5 bytes

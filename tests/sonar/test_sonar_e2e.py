@@ -162,3 +162,18 @@ def test_bad_sonar_table_is_a_profile_error(tmp_path: Path) -> None:
         timeout=60,
     )
     assert r.returncode == 2 and "key sonar.udp_port" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_sim_profile_runs_the_emulator_on_the_shared_capture_and_points_the_driver_at_it() -> None:
+    from aquabev import profile as profile_mod
+
+    prof = profile_mod.load("sim")
+    emu, drv = prof.process("sonar3d15"), prof.process("sonar_driver")
+    assert emu is not None and drv is not None and drv.module == "sonar_driver"
+    replay = Path(emu.args[emu.args.index("--replay") + 1])
+    assert (REPO / replay).resolve() == CAPTURE.resolve()
+    assert emu.args[emu.args.index("--http") + 1] == f"{prof.sonar.host}:{prof.sonar.http_port}"  # type: ignore[union-attr]
+    pool = profile_mod.load("pool")
+    assert (
+        pool.sonar is not None and pool.sonar.host == "192.168.194.96" and pool.sonar.udp_mode == "multicast"
+    )

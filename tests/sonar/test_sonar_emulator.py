@@ -120,3 +120,18 @@ def test_provider_images_become_packets_the_driver_reads() -> None:
     d = pixel_directions()
     assert d.shape == (64, 256, 3) and d[0, 0, 1] < 0 and d[0, 0, 2] > 0  # row 0 col 0: left and down
     assert src.due(T0 + 10_000_000, AcousticSettings()) == []  # next shot a period later
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--replay", "/nonexistent.sonar"], "--replay: cannot read /nonexistent.sonar"),
+        (["--faults", "bogus=1"], "--faults: fault 'bogus=1'"),
+        (["--http", "nohost"], "--http: expected HOST:PORT"),
+    ],
+)
+def test_emulator_cli_bad_input_exits_2(args: list[str], needle: str) -> None:
+    from tests.conftest import run_cli
+
+    r = run_cli("sim", "sonar3d15", *args)
+    assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr
