@@ -166,6 +166,9 @@ class SonarDriver(Service):
         c = dict(self.core.counters)
         if self.core.last_latency_ms is not None:
             c["latency_us"] = int(self.core.last_latency_ms * 1000)
+        if self.core.clock.offset_ns is not None:
+            c["clock_offset_ms"] = int(self.core.clock.offset_ns / 1e6)
+        c["clock_resets"] = self.core.clock.resets
         c["http_failures"] = self.http.failures
         c["http_configured"] = int(self.http_state == "configured")
         h.counters.update(c)

@@ -62,3 +62,8 @@ class ClockMapper:
             self.resets += 1
         self.offsets.append(off)
         return device_ns + min(self.offsets)
+
+    @property
+    def offset_ns(self) -> int | None:
+        """Current estimate of (our clock − the sonar's); near 0 when both are NTP-synced."""
+        return min(self.offsets) if self.offsets else None
