@@ -109,7 +109,15 @@ def test_driver_and_emulator_end_to_end(mode: str, router: str, bus_client, tmp_
         assert abs(tf.rotation.y - 0.0871557) < 1e-6  # sin(10°/2): pitched 10° about y
         h = wait_for(
             lambda: next(
-                (m for m in reversed(got["sonar_driver/health"]) if m.counters.get("range_image", 0) >= 4),
+                (
+                    m
+                    for m in reversed(got["sonar_driver/health"])
+                    if m.counters.get("range_image", 0) >= 4
+                    and (
+                        mode == "unicast"
+                        or (m.counters.get("bad_packets") and m.counters.get("seq_duplicate"))
+                    )
+                ),
                 None,
             ),
             30,
@@ -118,7 +126,7 @@ def test_driver_and_emulator_end_to_end(mode: str, router: str, bus_client, tmp_
         assert h.input_rates_hz["udp"] > 0 and "latency_us" in h.counters
         if mode == "multicast":  # the emulator's faults reach the driver's counters
             assert h.counters["bad_packets"] > 0 and h.counters.get("seq_duplicate", 0) > 0
-            assert h.counters["crc"] + h.counters.get("truncated", 0) + h.counters.get("bad_magic", 0) > 0
+            assert h.counters.get("crc", 0) + h.counters.get("truncated", 0) + h.counters.get("bad_magic", 0) > 0
         stamps = [m.stamp_ns for m in got["sonar/range_image"]]
         assert stamps == sorted(stamps) or mode == "multicast"
         assert requests.get(
