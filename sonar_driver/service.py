@@ -60,7 +60,9 @@ class SonarDriver(Service):
         self._receiver_retry_ns = 0
         self.started_ns = time.time_ns()
         self._acoustics_requested = False
-        self._bringup = threading.Thread(target=self._bring_up_loop, name="sonar-http", daemon=True)
+        self._bringup: threading.Thread | None = None
+        self._configured_ns = 0  # wall time of the last successful bring-up
+        self._last_packet_wall_ns = 0
         self.every(0.1, self._tick, wall=True)
         self.every(cfg.tf_period_s, self._publish_tf)
 
@@ -72,10 +74,14 @@ class SonarDriver(Service):
             self.count("inbox_overflow")
 
     def _on_datagram(self, data: bytes, recv_ns: int) -> None:  # receive thread
-        self.udp_rate.tick(time.time_ns())
+        self._last_packet_wall_ns = time.time_ns()
+        self.udp_rate.tick(self._last_packet_wall_ns)
         self._post(self._handle, data, recv_ns)
 
     def _handle(self, data: bytes, recv_ns: int) -> None:
+        if recv_ns == 0:  # a followed clock before its first tick: no time to stamp with
+            self.count("before_clock")
+            return
         bad_before = self.core.counters["bad_packets"]
         for topic, msg in self.core.feed(data, recv_ns):
             self.publish(topic, msg)
@@ -83,6 +89,23 @@ class SonarDriver(Service):
             self.log("warning", f"bad sonar packet: {self.core.last_error}")  # the first few; then counted
 
     # --- HTTP bring-up ------------------------------------------------------------------------
+    def _start_bring_up(self) -> None:
+        self._bringup = threading.Thread(target=self._bring_up_loop, name="sonar-http", daemon=True)
+        self._bringup.start()
+
+    def _maybe_bring_up_again(self) -> None:
+        """Configured, yet silent: the sonar may have rebooted (acoustics are off at every boot)."""
+        if self.http_state != "configured" or (self._bringup is not None and self._bringup.is_alive()):
+            return
+        wait_s = max(2 * self.cfg.degraded_after_s, self.cfg.http_backoff_max_s)
+        now = time.time_ns()
+        last = max(self._configured_ns, self._last_packet_wall_ns)
+        if now - last > wait_s * 1e9:
+            self.count("http_rebringups")
+            self.log("warning", f"no sonar packets for {wait_s:g} s after configuring: configuring again")
+            self._configured_ns = now
+            self._start_bring_up()
+
     def _bring_up_loop(self) -> None:
         while not self.http_stop.is_set():
             self._acoustics_requested = self.cfg.configure and self.cfg.acoustics
@@ -108,6 +131,7 @@ class SonarDriver(Service):
 
     def _http_up(self, info: Any) -> None:
         self.http_state = "configured"
+        self._configured_ns = time.time_ns()
         self.sonar_version = info.version_short
         bad = {k: v for k, v in info.status.items() if v != "ok"}
         self.log(
@@ -119,7 +143,7 @@ class SonarDriver(Service):
     # --- loop ---------------------------------------------------------------------------------
     def on_start(self) -> None:
         self._open_receiver()
-        self._bringup.start()
+        self._start_bring_up()
         self._publish_tf()
 
     def _open_receiver(self) -> None:
@@ -144,6 +168,7 @@ class SonarDriver(Service):
         for topic, msg in self.core.flush(self.clock.now_ns()):
             self.publish(topic, msg)
         self.state = self._state()
+        self._maybe_bring_up_again()
 
     def _state(self) -> str:
         last = self.core.last_packet_ns

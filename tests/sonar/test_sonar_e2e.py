@@ -126,7 +126,8 @@ def test_driver_and_emulator_end_to_end(mode: str, router: str, bus_client, tmp_
         assert h.input_rates_hz["udp"] > 0 and "latency_us" in h.counters
         if mode == "multicast":  # the emulator's faults reach the driver's counters
             assert h.counters["bad_packets"] > 0 and h.counters.get("seq_duplicate", 0) > 0
-            assert h.counters.get("crc", 0) + h.counters.get("truncated", 0) + h.counters.get("bad_magic", 0) > 0
+            c = h.counters
+            assert c.get("crc", 0) + c.get("truncated", 0) + c.get("bad_magic", 0) > 0
         stamps = [m.stamp_ns for m in got["sonar/range_image"]]
         assert stamps == sorted(stamps) or mode == "multicast"
         assert requests.get(

@@ -176,6 +176,13 @@ def test_service_survives_an_unreachable_sonar_and_recovers(profile, bus_client)
             )
             assert ok is not None, health[-1] if health else "no health"
             assert ok.counters["http_configured"] == 1 and emu.state.acoustics_enabled
+            # the sonar reboots (acoustics off at every boot): silence makes the driver configure it again
+            with emu.state.lock:
+                emu.state.acoustics_enabled = False
+            again = wait_for(
+                lambda: next((m for m in reversed(health) if m.counters.get("http_rebringups")), None), 30
+            )
+            assert again is not None and wait_for(lambda: emu.state.acoustics_enabled, 20)
         finally:
             svc.stop()
             t.join(15)
