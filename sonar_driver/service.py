@@ -173,10 +173,7 @@ class SonarDriver(Service):
     def _state(self) -> str:
         last = self.core.last_packet_ns
         now = self.clock.now_ns()
-        if last is None:
-            silent_s = (time.time_ns() - self.started_ns) / 1e9
-        else:
-            silent_s = (now - last) / 1e9
+        silent_s = (time.time_ns() - self.started_ns if last is None else now - last) / 1e9
         if self.receiver is None or silent_s > self.cfg.degraded_after_s or self.http_state == "failing":
             return "degraded"
         return "ok"

@@ -6,9 +6,7 @@ import argparse
 import importlib
 
 # Modules with register(subparsers) adding one `aquabev sim <name>` each. Imports stay light.
-SIM_MODULES: list[str] = [
-    "sim_shim.sonar3d15.cli",
-]
+SIM_MODULES: list[str] = ["sim_shim.ardusub.cli", "sim_shim.sonar3d15.cli"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:

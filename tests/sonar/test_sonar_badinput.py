@@ -3,18 +3,14 @@
 from __future__ import annotations
 
 import struct
-import sys
 import zlib
-from pathlib import Path
 
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-sys.path.insert(0, str(Path(__file__).parent))
-from sonar_helpers import capture_packets  # noqa: E402
-
 from sonar_driver.core import SonarCore  # noqa: E402
 from sonar_driver.decode import ERROR_KINDS, decode_datagram, iter_stream  # noqa: E402
+from tests.sonar.sonar_helpers import capture_packets  # noqa: E402
 
 PACKETS = capture_packets()
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -123,9 +119,7 @@ def test_stream_with_damage_in_the_middle_is_read_past_it() -> None:
     bad_crc = p[2][:-4] + bytes(b ^ 0xFF for b in p[2][-4:])
     truncated = p[5][: len(p[5]) // 2]
     garbage = b"\x00RIP garbage \xde\xad\xbe\xef RIP2\x01\x02" * 7
-    stream = b"".join(
-        [p[0], p[1], bad_crc, p[3], p[4], truncated, p[6], garbage, p[7], p[8], p[9], p[10], p[11]]
-    )
+    stream = b"".join([p[0], p[1], bad_crc, p[3], p[4], truncated, p[6], garbage, p[7], p[8], p[9], p[10], p[11]])
     recs = list(iter_stream(stream))
     kinds = [r.packet.kind for r in recs]
     assert kinds.count("range_image") + kinds.count("bitmap") == 10

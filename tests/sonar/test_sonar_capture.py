@@ -4,18 +4,15 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-from sonar_helpers import CAPTURE, capture_bytes, capture_packets  # noqa: E402
-
 from sonar_driver import points  # noqa: E402
 from sonar_driver.core import SonarCore  # noqa: E402
 from sonar_driver.decode import decode_datagram, iter_stream  # noqa: E402
+from tests.sonar.sonar_helpers import CAPTURE, capture_bytes, capture_packets  # noqa: E402
 
 
 def test_capture_has_12_packets_6_range_images_with_the_fact_sheet_values() -> None:
@@ -81,9 +78,7 @@ def test_point_cloud_of_one_image_matches_an_independent_computation() -> None:
     for i, v in enumerate(ref.image_pixel_data):
         if v:
             px, py = i % w, i // w
-            x, y, z, r = _expected_point(
-                v, px, py, w, h, ref.fov_horizontal, ref.fov_vertical, ref.image_pixel_scale
-            )
+            x, y, z, r = _expected_point(v, px, py, w, h, ref.fov_horizontal, ref.fov_vertical, ref.image_pixel_scale)
             s = ref_bm.image_pixel_data[i]
             expected.append((x, y, z, r, round(30 * 10 ** (s / 100)) if s else 0))
     exp = np.array(expected)

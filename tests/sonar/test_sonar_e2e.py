@@ -14,10 +14,8 @@ from pathlib import Path
 import pytest
 import requests
 
-sys.path.insert(0, str(Path(__file__).parent))
-from sonar_helpers import CAPTURE  # noqa: E402
-
 from tests.conftest import REPO, child_env, free_port, wait_for  # noqa: E402
+from tests.sonar.sonar_helpers import CAPTURE  # noqa: E402
 
 
 def _profile(tmp: Path, router: str, http_port: int, mode: str, udp_port: int) -> Path:
@@ -113,10 +111,7 @@ def test_driver_and_emulator_end_to_end(mode: str, router: str, bus_client, tmp_
                     m
                     for m in reversed(got["sonar_driver/health"])
                     if m.counters.get("range_image", 0) >= 4
-                    and (
-                        mode == "unicast"
-                        or (m.counters.get("bad_packets") and m.counters.get("seq_duplicate"))
-                    )
+                    and (mode == "unicast" or (m.counters.get("bad_packets") and m.counters.get("seq_duplicate")))
                 ),
                 None,
             ),
@@ -130,17 +125,12 @@ def test_driver_and_emulator_end_to_end(mode: str, router: str, bus_client, tmp_
             assert c.get("crc", 0) + c.get("truncated", 0) + c.get("bad_magic", 0) > 0
         stamps = [m.stamp_ns for m in got["sonar/range_image"]]
         assert stamps == sorted(stamps) or mode == "multicast"
-        assert requests.get(
-            f"http://127.0.0.1:{http_port}/api/v1/integration/acoustics/enabled", timeout=5
-        ).json()
+        assert requests.get(f"http://127.0.0.1:{http_port}/api/v1/integration/acoustics/enabled", timeout=5).json()
     finally:
         rc, out = _stop(drv)
     assert rc == 0, out
     assert "acoustics disabled" in out
-    assert (
-        requests.get(f"http://127.0.0.1:{http_port}/api/v1/integration/acoustics/enabled", timeout=5).json()
-        is False
-    )
+    assert requests.get(f"http://127.0.0.1:{http_port}/api/v1/integration/acoustics/enabled", timeout=5).json() is False
     rc, out = _stop(emu)
     assert rc == 0 and "stopped after" in out
 
@@ -183,6 +173,4 @@ def test_sim_profile_runs_the_emulator_on_the_shared_capture_and_points_the_driv
     assert (REPO / replay).resolve() == CAPTURE.resolve()
     assert emu.args[emu.args.index("--http") + 1] == f"{prof.sonar.host}:{prof.sonar.http_port}"  # type: ignore[union-attr]
     pool = profile_mod.load("pool")
-    assert (
-        pool.sonar is not None and pool.sonar.host == "192.168.194.96" and pool.sonar.udp_mode == "multicast"
-    )
+    assert pool.sonar is not None and pool.sonar.host == "192.168.194.96" and pool.sonar.udp_mode == "multicast"

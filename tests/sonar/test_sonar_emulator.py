@@ -3,14 +3,9 @@
 from __future__ import annotations
 
 import socket
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent))
-from sonar_helpers import CAPTURE, capture_packets  # noqa: E402
 
 from sim_shim.sonar3d15.emulator import Sonar3D15Emulator  # noqa: E402
 from sim_shim.sonar3d15.faults import FaultConfig, FaultInjector  # noqa: E402
@@ -19,6 +14,7 @@ from sim_shim.sonar3d15.shots import ProviderSource, RecordingSource  # noqa: E4
 from sonar_driver.core import SonarCore  # noqa: E402
 from sonar_driver.decode import decode_datagram  # noqa: E402
 from tests.conftest import free_port  # noqa: E402
+from tests.sonar.sonar_helpers import CAPTURE, capture_packets  # noqa: E402
 
 T0 = 1_800_000_000_000_000_000
 
@@ -75,9 +71,7 @@ def test_recording_loops_with_continuing_sequence_ids() -> None:
 
 
 def test_fault_injection_fractions_are_applied_and_counted() -> None:
-    inj = FaultInjector(
-        FaultConfig(corrupt_crc=0.2, truncate=0.1, duplicate=0.1, reorder=0.1, garbage=0.1, seed=1)
-    )
+    inj = FaultInjector(FaultConfig(corrupt_crc=0.2, truncate=0.1, duplicate=0.1, reorder=0.1, garbage=0.1, seed=1))
     pk = capture_packets()
     out: list[bytes] = []
     for _ in range(20):

@@ -6,21 +6,17 @@ with a clear last_error, and recovers when the sonar comes back.
 
 from __future__ import annotations
 
-import sys
 import threading
-from pathlib import Path
 
 import msgspec
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent))
-from sonar_helpers import CAPTURE  # noqa: E402
 
 from sim_shim.sonar3d15.emulator import Sonar3D15Emulator  # noqa: E402
 from sim_shim.sonar3d15.shots import RecordingSource  # noqa: E402
 from sonar_driver.config import SonarConfig  # noqa: E402
 from sonar_driver.http_client import SonarHttp, SonarHttpError  # noqa: E402
 from tests.conftest import free_port, wait_for  # noqa: E402
+from tests.sonar.sonar_helpers import CAPTURE  # noqa: E402
 
 
 @pytest.fixture
@@ -65,9 +61,7 @@ def test_bring_up_configures_the_sonar(emu: Sonar3D15Emulator) -> None:
 
 def test_unreachable_sonar_retries_then_gives_a_clear_error() -> None:
     port = free_port()  # nothing listens here
-    cfg = SonarConfig(
-        host="127.0.0.1", http_port=port, http_retries=2, http_backoff_s=0.01, http_timeout_s=1.0
-    )
+    cfg = SonarConfig(host="127.0.0.1", http_port=port, http_retries=2, http_backoff_s=0.01, http_timeout_s=1.0)
     retries: list[str] = []
     http = SonarHttp(cfg, on_retry=retries.append)
     with pytest.raises(SonarHttpError) as ei:
@@ -158,9 +152,7 @@ def test_service_survives_an_unreachable_sonar_and_recovers(profile, bus_client)
     health = _health_sub(bus_client)
     svc, t = _run_service(profile, cfg)
     try:
-        h = wait_for(
-            lambda: next((m for m in reversed(health) if m.counters.get("http_bringup_failures")), None), 20
-        )
+        h = wait_for(lambda: next((m for m in reversed(health) if m.counters.get("http_bringup_failures")), None), 20)
         assert h is not None, "no health report with an HTTP failure"
         assert h.state == "degraded" and "unreachable" in h.last_error and f"127.0.0.1:{port}" in h.last_error
         assert h.counters["http_configured"] == 0 and t.is_alive()
@@ -179,9 +171,7 @@ def test_service_survives_an_unreachable_sonar_and_recovers(profile, bus_client)
             # the sonar reboots (acoustics off at every boot): silence makes the driver configure it again
             with emu.state.lock:
                 emu.state.acoustics_enabled = False
-            again = wait_for(
-                lambda: next((m for m in reversed(health) if m.counters.get("http_rebringups")), None), 30
-            )
+            again = wait_for(lambda: next((m for m in reversed(health) if m.counters.get("http_rebringups")), None), 30)
             assert again is not None and wait_for(lambda: emu.state.acoustics_enabled, 20)
         finally:
             svc.stop()
@@ -202,9 +192,7 @@ def test_service_reports_acoustics_refused(profile, bus_client, emu: Sonar3D15Em
         assert h is not None and h.state == "degraded" and "POST acoustics/enabled" in h.last_error
         assert t.is_alive() and h.counters.get("http_retries", 0) >= 1
         emu.state.faults.refuse_acoustics = False  # cooled down: the next bring-up attempt succeeds
-        ok = wait_for(
-            lambda: next((m for m in reversed(health) if m.counters.get("http_configured")), None), 20
-        )
+        ok = wait_for(lambda: next((m for m in reversed(health) if m.counters.get("http_configured")), None), 20)
         assert ok is not None and emu.state.acoustics_enabled
     finally:
         svc.stop()
