@@ -206,6 +206,7 @@ class SonarDriver(Service):
             self.publish(topic, msg)
         if self.cfg.disable_acoustics_on_stop and self._acoustics_requested:
             quick = SonarHttp(msgspec_replace(self.cfg, http_retries=1, http_backoff_s=0.2))
+            quick.client = self.http.client  # already connected: no second `about`
             try:
                 quick.disable_acoustics()
                 self.log("info", "acoustics disabled")
