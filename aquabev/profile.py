@@ -17,6 +17,7 @@ import msgspec
 from bus.config import BusConfig, check_endpoint
 from mission.config import MissionConfig
 from sim_shim.config import SimConfig
+from sonar_driver.config import SonarConfig
 from vehicle.config import VehicleConfig
 
 REPO_CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -66,6 +67,7 @@ class Profile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     # Component tables are added here as components land; each owns its struct in <component>/config.py.
     vehicle: VehicleConfig | None = None
     mission: MissionConfig | None = None
+    sonar: SonarConfig | None = None
 
     def process(self, name: str) -> ProcessEntry | None:
         return next((p for p in self.processes if p.name == name), None)

@@ -8,4 +8,5 @@ COMMAND_MODULES: list[str] = [
     "view",  # the live view (Foxglove)
     "sim",  # sim <subcommand>: emulators, worlds, datasets
     "vehicle",  # vehicle inspect
+    "sonar",  # sonar inspect, sonar to-mcap
 ]
