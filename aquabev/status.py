@@ -50,6 +50,8 @@ def collect(bus: Bus, prof: Profile, window_s: float = 1.0) -> dict[str, Any]:
     services: dict[str, Any] = {}
     for name in sorted(set(expected) | alive):
         h = health.get(name, {})
+        if name == "launcher" and launcher:
+            h = {"state": launcher.get("state", "unknown")}
         services[name] = {
             "alive": name in alive,
             "expected": name in expected,

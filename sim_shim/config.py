@@ -37,6 +37,9 @@ class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     # autopilot_mavlink (then the standalone `ardusub` process must not run); "none": nothing flies it.
     autopilot: Literal["none", "ardusub"] = "none"
     autopilot_mavlink: list[str] = msgspec.field(default_factory=lambda: ["udpout:127.0.0.1:14550"])
+    # "HOST:PORT": the Sonar 3D-15 emulator runs inside the simulator, serving its HTTP API there and sending
+    # RIP2 packets of the simulator's ray-cast images (then the standalone `sonar3d15` process must not run).
+    sonar_emulator: str = ""
 
     def __post_init__(self) -> None:
         for name in ("camera_rate_hz", "physics_dt_s", "truth_rate_hz", "clock_rate_hz"):
@@ -54,6 +57,10 @@ class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
         fx, fy = self.intrinsics()[:2]
         if abs(fx - fy) > 1e-3 * fx:
             raise ValueError(f"camera_fy: MuJoCo cameras have square pixels; fx={fx:g} and fy={fy:g} differ")
+        if self.sonar_emulator:
+            host, _, port = self.sonar_emulator.rpartition(":")
+            if not host or not port.isdigit() or not 0 < int(port) < 65536:
+                raise ValueError(f"sonar_emulator: expected HOST:PORT, found {self.sonar_emulator!r}")
         if not 0.001 <= self.physics_dt_s <= 0.02:
             raise ValueError(f"physics_dt_s: must be in 0.001..0.02, found {self.physics_dt_s}")
 

@@ -63,6 +63,15 @@ class SimService(Service):
             self.autopilot = EmbeddedArduSub(self.sim, self.cfg.autopilot_mavlink)
             command_source = self.autopilot
         self.command_source = command_source
+        self.sonar_emulator = None
+        if self.cfg.sonar_emulator:
+            from sim_shim.sonar3d15.emulator import Sonar3D15Emulator
+            from sim_shim.sonar3d15.shots import ProviderSource
+
+            host, _, port = self.cfg.sonar_emulator.rpartition(":")
+            rate = self.cfg.sonar_rate_hz
+            source = ProviderSource(self.sim.sonar, rate_hz=lambda _mode: rate)
+            self.sonar_emulator = Sonar3D15Emulator(source, http_host=host, http_port=int(port)).start(run_sender=False)
         self.tick_s = 1.0 / self.cfg.clock_rate_hz
         self._next: dict[str, int] = {}
         self._wall0 = 0
@@ -105,6 +114,8 @@ class SimService(Service):
             self.frames += 1
         if self._due("sonar", self.cfg.sonar_rate_hz):
             self.sim.cast_sonar()
+        if self.sonar_emulator is not None:
+            self.sonar_emulator.step(t)  # sends the newest cast when a shot is due and acoustics are on
         if self._due("truth", self.cfg.truth_rate_hz):
             self.publish("sim/truth", self.sim.truth())
         if speed > 0:
@@ -119,6 +130,8 @@ class SimService(Service):
     def on_stop(self) -> None:
         if self.autopilot is not None:
             self.autopilot.close()
+        if self.sonar_emulator is not None:
+            self.sonar_emulator.stop()
         self.sim.close()
 
 
