@@ -1,0 +1,1 @@
+"""AquaBEV-Nav training (PyTorch): model, objectives, dataset, training, evaluation, ONNX export."""
