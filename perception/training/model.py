@@ -73,11 +73,28 @@ class Encoder(nn.Module):
         return self.proj(self.body(x))
 
 
+def column_bands(feat_w: int, n_az: int) -> np.ndarray:
+    """(feat_w, n_az) weights: ray a averages the feature columns overlapping [a, a+1)·feat_w/n_az."""
+    m = np.zeros((feat_w, n_az), np.float32)
+    for a in range(n_az):
+        lo, hi = a * feat_w / n_az, (a + 1) * feat_w / n_az
+        for c in range(int(math.floor(lo)), min(feat_w, int(math.ceil(hi)))):
+            m[c, a] = max(0.0, min(hi, c + 1) - max(lo, c))
+    return m / m.sum(axis=0, keepdims=True)
+
+
+def feature_size(h: int, w: int, stages: int) -> tuple[int, int]:
+    for _ in range(stages):
+        h, w = (h + 1) // 2, (w + 1) // 2
+    return h, w
+
+
 class PolarQueries(nn.Module):
     """Each ray's range queries attend to the features of the image column band the ray maps to."""
 
-    def __init__(self, d: int, n_range: int, n_az: int, heads: int, feat_h: int):
+    def __init__(self, d: int, n_range: int, n_az: int, heads: int, feat_h: int, feat_w: int):
         super().__init__()
+        self.register_buffer("bands", torch.from_numpy(column_bands(feat_w, n_az)), persistent=False)
         self.n_az, self.heads, self.d = n_az, heads, d
         self.query = nn.Parameter(torch.randn(n_range, d) * 0.1)
         self.row_pe = nn.Parameter(torch.randn(feat_h, d) * 0.1)  # vertical position in the column
@@ -88,7 +105,7 @@ class PolarQueries(nn.Module):
     def forward(self, feat: torch.Tensor) -> torch.Tensor:
         b, d, h, _ = feat.shape
         # One column band per ray: image columns left→right are rays left→right (azimuth negative→positive).
-        cols = F.adaptive_avg_pool2d(feat, (h, self.n_az))  # (B, d, h, A)
+        cols = feat @ self.bands  # (B, d, h, A): each ray averages its column band
         mem = cols.permute(0, 3, 2, 1).reshape(b * self.n_az, h, d) + self.row_pe[:h]
         k, v = self.k(mem), self.v(mem)  # (BA, h, d)
         q = self.query.unsqueeze(0).expand(b * self.n_az, -1, -1)  # (BA, R, d)
@@ -137,10 +154,9 @@ class AquaBevNet(nn.Module):
         self.cfg = cfg or ModelConfig()
         self.grid = grid
         c = self.cfg
-        stride = 2 ** len(c.encoder)
-        feat_h = math.ceil(c.input_h / stride)
+        feat_h, feat_w = feature_size(c.input_h, c.input_w, len(c.encoder))
         self.encoder = Encoder(c.in_channels, c.encoder, c.width)
-        self.queries = PolarQueries(c.width, grid.n_range, grid.n_azimuth, c.heads, feat_h)
+        self.queries = PolarQueries(c.width, grid.n_range, grid.n_azimuth, c.heads, feat_h, feat_w)
         self.causal = CausalRange(c.width, c.causal_layers, c.causal_kernel)
         self.heads = nn.Conv2d(c.width, len(FIELDS), 1)
         self.range_head = nn.Conv2d(c.width, 1, 1)  # logit of "first hit in this bin" per (r, θ)
