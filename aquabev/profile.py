@@ -15,6 +15,7 @@ from typing import Any, Literal
 import msgspec
 
 from bus.config import BusConfig, check_endpoint
+from perception.config import PerceptionConfig
 
 REPO_CONFIG = Path(__file__).resolve().parents[1] / "config"
 ENV_PROFILE = "AQUABEV_PROFILE"
@@ -59,6 +60,7 @@ class Profile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     recorder: RecorderConfig = msgspec.field(default_factory=RecorderConfig)
     processes: list[ProcessEntry] = []
     # Component tables are added here as components land; each owns its struct in <component>/config.py.
+    perception: PerceptionConfig | None = None
 
     def process(self, name: str) -> ProcessEntry | None:
         return next((p for p in self.processes if p.name == name), None)

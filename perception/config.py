@@ -1,0 +1,50 @@
+"""`[perception]` profile table: the inference service's model and threads, the camera source and intrinsics."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import msgspec
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+class CameraConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    # OpenCV source: a device index ("0"), a file path, or a stream URL (rtsp://..., udp://..., or a
+    # GStreamer pipeline ending in appsink for the H.264 stream BlueOS serves).
+    source: str = "0"
+    width: int = 640  # frames are resized to this size; the intrinsics below are for it
+    height: int = 360
+    fx: float = 381.4
+    fy: float = 381.4
+    cx: float = 320.0
+    cy: float = 180.0
+    distortion_model: str = "plumb_bob"
+    distortion: list[float] = msgspec.field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0, 0.0])
+    fps: float = 10.0  # publish rate (the newest frame captured)
+    jpeg_quality: int = 85
+    loop: bool = False  # a file source restarts at its end
+    frame_id: str = "camera"
+
+    def __post_init__(self) -> None:
+        if self.width <= 0 or self.height <= 0:
+            raise ValueError("camera: width and height must be positive")
+        if self.fps <= 0:
+            raise ValueError("fps: must be positive")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ValueError("jpeg_quality: must be within 1..100")
+
+
+class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    model: str = "perception/models/aquabev_nav.onnx"  # relative paths are relative to the repository
+    threads: int = 2  # onnxruntime intra-op threads
+    model_retry_s: float = 5.0  # a missing or invalid model is retried this often; frames are skipped meanwhile
+    camera: CameraConfig = msgspec.field(default_factory=CameraConfig)
+
+    def __post_init__(self) -> None:
+        if self.threads < 1:
+            raise ValueError("threads: must be at least 1")
+
+    def model_path(self) -> Path:
+        p = Path(self.model)
+        return p if p.is_absolute() else REPO / p
