@@ -1,0 +1,127 @@
+"""The CORAL-style depth front end (the paper's baseline): depth map → 3-D points with the intrinsics and
+the camera's attitude → height filter → rasterised into the same BEV fields as the network predicts.
+
+Targets come from the simulator's segmentation (class 3), as the paper's closed-loop protocol does.
+Structure: points standing above the floor, where the floor is estimated per frame as a high percentile
+of the points' height (our reading; the front end knows no seabed map), and not targets. Observability:
+on each ray, the cells up to the farthest depth return. Depth comes from the simulator (the oracle) or
+from our monocular depth network (ONNX, exported by perception/training/depth_net.py), run here with
+onnxruntime: no torch.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from bus import frames
+from bus.bev_grid import DEFAULT_GRID, BevGrid
+
+SEG_TARGET = 3
+SEG_WATER = 0
+
+
+@cache
+def _manifest_camera(root: Path) -> dict[str, float]:
+    return json.loads((root / "manifest.json").read_text())["camera"]
+
+
+def level_rotation(orientation_xyzw: list[float] | tuple[float, ...]) -> np.ndarray:
+    """Camera optical → the level bev frame (x forward, y right, z down): the attitude without the yaw."""
+    roll, pitch, _ = frames.euler_from_quat(tuple(orientation_xyzw))  # type: ignore[arg-type]
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    return ry @ rx @ frames.CAMERA_TO_BODY
+
+
+class DepthFrontEnd:
+    def __init__(self, depth_model: Path | None = None, threads: int = 2, grid: BevGrid = DEFAULT_GRID,
+                 max_depth_m: float = 10.0, floor_percentile: float = 95.0, floor_clearance_m: float = 0.2,
+                 max_above_m: float = 2.5, stride: int = 1):
+        self.grid = grid
+        self.max_depth_m, self.floor_percentile = max_depth_m, floor_percentile
+        self.floor_clearance_m, self.max_above_m, self.stride = floor_clearance_m, max_above_m, stride
+        self.net = DepthNetRunner(depth_model, threads) if depth_model is not None else None
+        self._ri, self._ai = grid.polar_index_of_cells()
+
+    def fields(self, depth: np.ndarray, seg: np.ndarray | None, cam: dict[str, float], orientation: Any) -> dict[str, np.ndarray]:
+        """depth (h, w) metres (camera z) at the intrinsics `cam` scaled to (h, w) → BEV fields (0/1 float32)."""
+        h, w = depth.shape
+        sx, sy = w / cam["width"], h / cam["height"]
+        v, u = np.mgrid[0:h, 0:w]
+        z = depth.astype(np.float64)
+        ok = np.isfinite(z) & (z > 0.05) & (z <= self.max_depth_m)
+        if seg is not None:
+            ok &= seg != SEG_WATER
+        xc = ((u + 0.5) / sx - cam["cx"]) / cam["fx"] * z
+        yc = ((v + 0.5) / sy - cam["cy"]) / cam["fy"] * z
+        pts = (level_rotation(orientation) @ np.stack([xc[ok], yc[ok], z[ok]]))  # (3, N) level frame
+        is_target = (seg[ok] == SEG_TARGET) if seg is not None else np.zeros(pts.shape[1], bool)
+        g = self.grid
+        out = {k: np.zeros(g.shape, np.float32) for k in ("structure", "target", "observability")}
+        if pts.shape[1] == 0:
+            out["occupancy"] = out["structure"].copy()
+            return out
+        floor = np.percentile(pts[2], self.floor_percentile)
+        standing = (pts[2] < floor - self.floor_clearance_m) & (pts[2] > -self.max_above_m) & ~is_target
+        row, col, inside = g.cell_of(pts[0], pts[1])
+        fan = g.in_fov()
+        for name, sel in (("structure", standing), ("target", is_target)):
+            m = inside & sel
+            out[name][row[m], col[m]] = 1.0
+        r = np.hypot(pts[0], pts[1])
+        half = math.radians(g.hfov_deg) / 2
+        a = np.floor((np.arctan2(pts[1], pts[0]) + half) / (2 * half) * g.n_azimuth).astype(int)
+        good = (a >= 0) & (a < g.n_azimuth)
+        reach = np.zeros(g.n_azimuth)
+        np.maximum.at(reach, a[good], r[good])
+        cell_r = g.cell_polar[0]
+        obs = (self._ai >= 0) & (cell_r <= reach[np.clip(self._ai, 0, g.n_azimuth - 1)] + g.cell_m)
+        out["observability"] = (obs & fan).astype(np.float32)
+        for name in ("structure", "target"):
+            out[name] *= fan
+        out["occupancy"] = np.maximum(out["structure"], out["target"])
+        return out
+
+    def predict_frame(self, frame: dict[str, Any], root: Path) -> dict[str, np.ndarray]:
+        """The evaluation hook: one manifest frame → fields (the seg always from the simulator)."""
+        cam = _manifest_camera(Path(root))
+        seg = cv2.imread(str(Path(root) / frame["seg"]), cv2.IMREAD_UNCHANGED)
+        if self.net is None:
+            depth = np.load(Path(root) / frame["depth"])[:: self.stride, :: self.stride]
+            seg = seg[:: self.stride, :: self.stride]
+        else:
+            rgb = cv2.cvtColor(cv2.imread(str(Path(root) / frame["rgb"]), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+            depth = self.net(rgb)
+            seg = cv2.resize(seg, (depth.shape[1], depth.shape[0]), interpolation=cv2.INTER_NEAREST)
+        return self.fields(depth, seg, cam, frame["pose"]["orientation"])
+
+
+class DepthNetRunner:
+    """onnxruntime on the exported depth network: uint8 RGB (H, W, 3) → depth (h, w) metres."""
+
+    def __init__(self, path: Path, threads: int = 2):
+        import onnxruntime as ort
+
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"{path}: no such depth model file")
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = threads
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        props = dict(self.session.get_modelmeta().custom_metadata_map)
+        if props.get("aquabev.kind") != "depth":
+            raise ValueError(f"{path}: not an exported depth network (metadata aquabev.kind)")
+        self.input_hw = tuple(self.session.get_inputs()[0].shape[:2])
+
+    def __call__(self, rgb: np.ndarray) -> np.ndarray:
+        if rgb.shape[:2] != self.input_hw:
+            rgb = cv2.resize(rgb, (self.input_hw[1], self.input_hw[0]), interpolation=cv2.INTER_AREA)
+        return self.session.run(None, {"image": np.ascontiguousarray(rgb)})[0]
