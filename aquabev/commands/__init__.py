@@ -6,4 +6,5 @@ COMMAND_MODULES: list[str] = [
     "operator",  # status, start, abort, pause, resume
     "recording",  # record, recover, replay
     "sim",  # sim <subcommand>: emulators, worlds, datasets
+    "perception",  # train, eval, export
 ]

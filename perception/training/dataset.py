@@ -12,14 +12,15 @@ import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
-import torch
 
 from bus.bev_grid import BevGrid
-from perception.training import model as model_mod
+
+if TYPE_CHECKING:
+    import torch
 
 LABEL_KEYS = ("structure", "target", "observability")
 DEPTH_CLIP_M = 8.0
@@ -85,6 +86,13 @@ def target_distance(target: np.ndarray, d_fill: float) -> np.ndarray:
     return cv2.distanceTransform((target == 0).astype(np.uint8), cv2.DIST_L2, 5).astype(np.float32)
 
 
+def clean_depth(depth: np.ndarray) -> np.ndarray:
+    """Water (inf, NaN or ≤ 0: no return) and far returns → DEPTH_CLIP_M."""
+    d = np.nan_to_num(depth.astype(np.float32), nan=DEPTH_CLIP_M, posinf=DEPTH_CLIP_M, neginf=DEPTH_CLIP_M)
+    d[d <= 0] = DEPTH_CLIP_M
+    return d.clip(0, DEPTH_CLIP_M)
+
+
 def read_rgb(path: Path) -> np.ndarray:
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
@@ -111,6 +119,10 @@ class Frames:
 
 def load_split(root: Path, split: str, input_hw: tuple[int, int], limit: int | None = None,
                d_fill_cells: float = 1e3) -> Frames:
+    import torch
+
+    from perception.training import model as model_mod
+
     root = Path(root)
     man = load_manifest(root)
     grid = grid_of(man, str(root / "manifest.json"))
@@ -138,7 +150,7 @@ def load_split(root: Path, split: str, input_hw: tuple[int, int], limit: int | N
         lbl["occupancy"] = np.maximum(lbl["structure"], lbl["target"])
         t = torch.from_numpy(rgb).permute(2, 0, 1)[None].float()
         rgbs.append(model_mod.resize(t, h, w).round().clamp(0, 255).to(torch.uint8)[0])
-        depth = np.nan_to_num(depth, nan=DEPTH_CLIP_M, posinf=DEPTH_CLIP_M).clip(0, DEPTH_CLIP_M)
+        depth = clean_depth(depth)
         depths.append(torch.from_numpy(cv2.resize(depth, (w, h), interpolation=cv2.INTER_AREA)).half()[None])
         for k in model_mod.FIELDS:
             bev[k].append(lbl[k])
@@ -157,10 +169,14 @@ def load_split(root: Path, split: str, input_hw: tuple[int, int], limit: int | N
 
 
 def student_input(rgb_u8: torch.Tensor) -> torch.Tensor:
+    from perception.training import model as model_mod
+
     return model_mod.normalise(rgb_u8.float())
 
 
 def teacher_input(rgb_u8: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+    import torch
+
     d = depth.float() / DEPTH_CLIP_M * 2 - 1
     return torch.cat([student_input(rgb_u8), d], dim=1)
 

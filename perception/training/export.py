@@ -9,6 +9,7 @@ field names, camera input size, network input size, contract version, digests of
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -88,8 +89,10 @@ def export(checkpoint: Path, out: Path, cam_hw: tuple[int, int] | None = None) -
     wrapper = ImageToBev(net).eval()
     dummy = torch.zeros((*cam_hw, 3), dtype=torch.uint8)
     out.parent.mkdir(parents=True, exist_ok=True)
-    torch.onnx.export(wrapper, (dummy,), str(out), input_names=["image"], output_names=list(FIELDS),
-                      opset_version=OPSET, dynamo=False, do_constant_folding=True)
+    with warnings.catch_warnings():  # the tracer's notes on constant shapes are expected here
+        warnings.simplefilter("ignore")
+        torch.onnx.export(wrapper, (dummy,), str(out), input_names=["image"], output_names=list(FIELDS),
+                          opset_version=OPSET, dynamo=False, do_constant_folding=True)
     m = onnx.load(str(out))
     for k, v in metadata(net, ck, cam_hw).items():
         m.metadata_props.append(onnx.StringStringEntryProto(key=k, value=v))

@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import tomllib
 from pathlib import Path
+from typing import Literal
 
 import msgspec
 
@@ -62,9 +63,19 @@ class WeightSection(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     tgt_ref_range_m: float = 5.0  # the azimuth term of L_tgt is in metres at this range
 
 
+class DepthSection(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """The monocular depth network of the learned-depth front end (kind = "depth")."""
+
+    epochs: int = 6
+    width: int = 24  # channels of the first encoder stage
+    max_depth_m: float = 8.0  # depth is clipped here (water, far returns)
+
+
 class TrainConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     arm: str
+    kind: Literal["bev", "depth"] = "bev"
     description: str = ""
+    depth: DepthSection = msgspec.field(default_factory=DepthSection)
     model: ModelSection = msgspec.field(default_factory=ModelSection)
     train: TrainSection = msgspec.field(default_factory=TrainSection)
     task: TaskSection = msgspec.field(default_factory=TaskSection)
