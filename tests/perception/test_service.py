@@ -1,0 +1,125 @@
+"""`python -m perception` end to end over Zenoh: a real router, the service as its own process, frames in,
+grids out; bad frames are counted skips and a missing model recovers when the file appears."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+
+from bus import bev_grid
+from tests.conftest import REPO, child_env, wait_for
+from tests.perception.test_bev import jpeg_msg
+
+pytest.importorskip("torch")  # the tiny model is exported on the fly
+
+
+class Listener:
+    def __init__(self, bus: Any):
+        self.lock = threading.Lock()
+        self.grids: list[Any] = []
+        self.latency: list[Any] = []
+        self.health: list[Any] = []
+        bus.subscribe("perception/bev", lambda _n, m, _t: self._add(self.grids, m))
+        bus.subscribe("perception/latency", lambda _n, m, _t: self._add(self.latency, m))
+        bus.subscribe("perception/health", lambda _n, m, _t: self._add(self.health, m))
+
+    def _add(self, box: list[Any], m: Any) -> None:
+        with self.lock:
+            box.append(m)
+
+    def stamps(self) -> set[int]:
+        with self.lock:
+            return {g.timestamp.ToNanoseconds() for g in self.grids}
+
+
+def start(endpoint: str, model: Path) -> subprocess.Popen[str]:
+    return subprocess.Popen([sys.executable, "-m", "perception", "--model", str(model)], cwd=REPO,
+                            env=child_env(endpoint), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def stop(proc: subprocess.Popen[str]) -> str:
+    proc.terminate()
+    try:
+        out, _ = proc.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+    return out
+
+
+def send_until(bus: Any, msg_for: Any, done: Any, timeout_s: float = 60.0) -> bool:
+    """Publish frames (every 0.3 s) until done() holds: the service may still be starting."""
+    end = time.monotonic() + timeout_s
+    i = 0
+    while time.monotonic() < end:
+        bus.publish("camera/image", msg_for(i))
+        i += 1
+        if wait_for(done, timeout_s=0.3):
+            return True
+    return False
+
+
+def frame(stamp_ns: int) -> CompressedImage:
+    rng = np.random.default_rng(stamp_ns % 1000)
+    return jpeg_msg(rng.integers(0, 256, (72, 128, 3), dtype=np.uint8), stamp_ns)
+
+
+def test_service_turns_camera_frames_into_bev_grids(router: str, bus_client: Any, tiny_onnx: Path) -> None:
+    bus = bus_client()
+    lis = Listener(bus)
+    proc = start(router, tiny_onnx)
+    try:
+        base = 1_800_000_000_000_000_000
+        assert send_until(bus, lambda i: frame(base + i), lambda: lis.grids), "no perception/bev came back"
+        assert lis.stamps() <= {base + i for i in range(1000)}  # stamped with the image's own time
+        fields = bev_grid.from_foxglove(lis.grids[0])
+        assert set(fields) == set(bev_grid.FIELDS)
+        assert wait_for(lambda: lis.latency, 10) and lis.latency[0].latency_ms > 0
+        # bad frames: counted skips; the service keeps serving
+        bus.publish("camera/image", CompressedImage(format="jpeg", data=b"\xff\xd8 not a jpeg"))
+        time.sleep(0.5)
+        bus.publish("camera/image", jpeg_msg(np.zeros((90, 160, 3), np.uint8), base + 5000))
+        time.sleep(0.5)
+        good = base + 9999
+        assert send_until(bus, lambda i: frame(good), lambda: good in lis.stamps(), 30)
+
+        def counted() -> bool:
+            with lis.lock:
+                c = lis.health[-1].counters if lis.health else {}
+            return c.get("skipped_corrupt_jpeg", 0) >= 1 and c.get("skipped_wrong_size", 0) >= 1
+        assert wait_for(counted, 15), lis.health[-1:] if lis.health else "no health"
+        assert base + 5000 not in lis.stamps()
+        assert proc.poll() is None
+    finally:
+        out = stop(proc)
+    assert "Traceback" not in out, out
+
+
+def test_missing_model_is_an_error_state_that_recovers(router: str, bus_client: Any, tiny_onnx: Path,
+                                                        tmp_path: Path) -> None:
+    model = tmp_path / "later.onnx"
+    bus = bus_client()
+    lis = Listener(bus)
+    proc = start(router, model)
+    try:
+        def skipped() -> bool:
+            with lis.lock:
+                h = lis.health[-1] if lis.health else None
+            return bool(h and h.state == "error" and h.counters.get("skipped_no_model", 0) >= 1
+                        and "no such model file" in h.last_error)
+        assert send_until(bus, lambda i: frame(1000 + i), skipped, 30), lis.health[-1:]
+        assert not lis.grids and proc.poll() is None
+        shutil.copy(tiny_onnx, model)  # the retry (model_retry_s) picks it up
+        assert send_until(bus, lambda i: frame(2000 + i), lambda: lis.grids, 60)
+    finally:
+        out = stop(proc)
+    assert "no such model file" in out and "Traceback" not in out
