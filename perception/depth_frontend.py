@@ -4,7 +4,7 @@ the camera's attitude → height filter → rasterised into the same BEV fields 
 Targets come from the simulator's segmentation (class 3), as the paper's closed-loop protocol does.
 Structure: points standing above the floor, where the floor is estimated per frame as a high percentile
 of the points' height (our reading; the front end knows no seabed map), and not targets. Observability:
-on each ray, the cells up to the farthest depth return. Depth comes from the simulator (the oracle) or
+on each ray, the cells from the nearest to the farthest depth return. Depth comes from the simulator (the oracle) or
 from our monocular depth network (ONNX, exported by perception/training/depth_net.py), run here with
 onnxruntime: no torch.
 """
@@ -80,10 +80,11 @@ class DepthFrontEnd:
         half = math.radians(g.hfov_deg) / 2
         a = np.floor((np.arctan2(pts[1], pts[0]) + half) / (2 * half) * g.n_azimuth).astype(int)
         good = (a >= 0) & (a < g.n_azimuth)
-        reach = np.zeros(g.n_azimuth)
+        reach, start = np.zeros(g.n_azimuth), np.full(g.n_azimuth, np.inf)
         np.maximum.at(reach, a[good], r[good])
-        cell_r = g.cell_polar[0]
-        obs = (self._ai >= 0) & (cell_r <= reach[np.clip(self._ai, 0, g.n_azimuth - 1)] + g.cell_m)
+        np.minimum.at(start, a[good], r[good])
+        cell_r, ai = g.cell_polar[0], np.clip(self._ai, 0, g.n_azimuth - 1)
+        obs = (self._ai >= 0) & (cell_r <= reach[ai] + g.cell_m) & (cell_r >= start[ai] - g.cell_m)
         out["observability"] = (obs & fan).astype(np.float32)
         for name in ("structure", "target"):
             out[name] *= fan

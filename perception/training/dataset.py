@@ -118,7 +118,7 @@ class Frames:
 
 
 def load_split(root: Path, split: str, input_hw: tuple[int, int], limit: int | None = None,
-               d_fill_cells: float = 1e3) -> Frames:
+               d_fill_cells: float = 1e3, stride: int = 1) -> Frames:
     import torch
 
     from perception.training import model as model_mod
@@ -130,6 +130,7 @@ def load_split(root: Path, split: str, input_hw: tuple[int, int], limit: int | N
     entries = [f for f in man["frames"] if f.get("world") in worlds]
     if not entries:
         raise DatasetError(f"{root / 'manifest.json'}: split {split!r} has no frames")
+    entries = entries[:: max(1, stride)]
     if limit:
         entries = entries[:limit]
     lab = PolarLabeler(grid)

@@ -63,7 +63,7 @@ def train(config: Path, data: Path, out: Path, seed: int = 0) -> Path:
     torch.manual_seed(seed)
     out.mkdir(parents=True, exist_ok=True)
     hw = (cfg.model.input_h, cfg.model.input_w)
-    fr = ds.load_split(data, "train", hw, cfg.train.limit_frames or None)
+    fr = ds.load_split(data, "train", hw, cfg.train.limit_frames or None, stride=cfg.train.frame_stride)
     net = DepthNet(cfg.depth.width, cfg.depth.max_depth_m)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay)
     bs = cfg.train.batch_size

@@ -38,6 +38,7 @@ class TrainSection(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     max_steps: int = 0  # per stage; 0 = whole epochs (smoke runs set a few)
     flip: bool = True  # mirror image columns, rays and BEV columns together
     limit_frames: int = 0  # 0 = all frames of the split
+    frame_stride: int = 1  # keep every n-th frame of the training split (consecutive frames are near copies)
 
 
 class TaskSection(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):

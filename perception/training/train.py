@@ -228,8 +228,8 @@ def train(config: Path, data: Path, out: Path, seed: int = 0, base_from: Path | 
     lim = cfg.train.limit_frames or None
     man = ds.load_manifest(data)
     grid = ds.grid_of(man)
-    fr = ds.load_split(data, "train", hw, lim)
-    val = ds.load_split(data, "val", hw, lim) if man["splits"].get("val") else None
+    fr = ds.load_split(data, "train", hw, lim, stride=cfg.train.frame_stride)
+    val = ds.load_split(data, "val", hw, lim, stride=max(cfg.train.frame_stride, 4)) if man["splits"].get("val") else None
     print(f"data: {len(fr)} train frames, {len(val) if val else 0} val frames from {data}", flush=True)
     logf = (out / "metrics.jsonl").open("a")
 

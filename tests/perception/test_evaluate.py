@@ -1,0 +1,91 @@
+"""The evaluation protocol: metrics against hand-computed values, the FP causes, world maps, the CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from bus.bev_grid import DEFAULT_GRID
+from perception.training import evaluate as E
+from perception.training import metrics as M
+from tests.conftest import run_cli
+
+G = DEFAULT_GRID
+
+
+def test_field_metrics_hand_computed() -> None:
+    y = np.zeros((4, 4))
+    y[0, :2] = 1  # 2 true cells
+    p = np.zeros((4, 4))
+    p[0, 0], p[0, 2], p[1, 1] = 0.9, 0.8, 0.2  # 1 TP, 1 FP, 1 FN; 0.2 stays below the threshold
+    mask = np.ones((4, 4))
+    m = M.field_metrics(p, y, mask)
+    assert m["iou"] == 1 / 3 and m["precision"] == 0.5 and m["recall"] == 0.5
+    assert math.isclose(m["mass_ratio"], (0.9 + 0.8 + 0.2) / 2)
+    mask[0, 2] = 0  # the FP cell was not observed: it does not count
+    assert M.field_metrics(p, y, mask)["precision"] == 1.0
+    assert math.isnan(M.field_metrics(np.zeros((4, 4)), np.zeros((4, 4)), mask)["iou"])
+
+
+def test_false_positives_split_into_extent_range_and_hallucination() -> None:
+    y = np.zeros(G.shape)
+    y[40, 32] = 1  # a true cell straight ahead, 4 m
+    p = np.zeros(G.shape)
+    p[40, 34] = 1  # 0.2 m beside it: extent
+    p[20, 32] = 1  # same bearing, 2 m nearer: range
+    p[30, 10] = 1  # far off to the left: hallucination
+    d = M.fp_decomposition(p, y, np.ones(G.shape), G)
+    assert d == {"extent": 1, "range": 1, "hallucination": 1}
+    nearer = np.zeros(G.shape)
+    nearer[20, 32] = 1
+    errs = M.same_bearing_range_error(nearer, y, np.ones(G.shape), G)
+    assert len(errs) == 1 and abs(errs[0] - 2.0) < 0.05
+
+
+def test_bootstrap_noise_floor_shrinks_with_more_frames() -> None:
+    rng = np.random.default_rng(0)
+    small, large = rng.random(20), rng.random(2000)
+    assert M.bootstrap_std(large, 500) < M.bootstrap_std(small, 500)
+    assert M.bootstrap_std(np.full(50, 0.3), 200) < 1e-12
+
+
+def test_world_map_of_a_perfect_predictor_is_perfect(synth_data: Path) -> None:
+    def truth(frame: dict, root: Path) -> dict[str, np.ndarray]:  # the truth where the camera saw
+        lbl = E.read_labels(root, frame)
+        return {k: v * lbl["observability"] for k, v in lbl.items()}
+
+    r = E.evaluate(truth, synth_data, "test", bootstrap_n=50)
+    for k in ("structure", "target"):
+        assert r["per_frame"][k]["iou"] == 1.0 and r["per_frame"][k]["mass_ratio"] == 1.0
+        assert r["world_maps"][k]["max_iou"] == 1.0 and r["world_maps"][k]["max_precision"] == 1.0
+        assert r["fp_decomposition"][k]["false_positive_cells"] == 0
+    assert r["noise_floor_iou"]["structure"] == 0.0
+
+
+def test_eval_cli_json_and_report(synth_data: Path, tmp_path: Path) -> None:
+    r = run_cli("eval", "depth:oracle", "--data", str(synth_data), "--json", "--bootstrap", "50",
+                "--report", str(tmp_path / "rep"))
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["frames"] == 4 and out["model"] == "depth:oracle"
+    assert 0 < out["per_frame"]["structure"]["iou"] <= 1 and 0 < out["per_frame"]["target"]["precision"] <= 1
+    assert (tmp_path / "rep" / "eval.md").read_text().startswith("| arm |")
+    bad = run_cli("eval", "depth:oracle", "--data", str(tmp_path))
+    assert bad.returncode == 2 and "manifest.json" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_ablation_writes_table_and_figure(synth_data: Path, tiny_onnx: Path, tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    for arm in ("base", "nav"):
+        (runs / arm).mkdir(parents=True)
+        (runs / arm / "model.onnx").write_bytes(tiny_onnx.read_bytes())
+    md = E.ablation(runs, synth_data, tmp_path / "rep", ["depth:oracle"], bootstrap_n=20, threads=1)
+    lines = [ln for ln in md.splitlines() if ln.startswith("| AquaBEV") or ln.startswith("| depth")]
+    assert [ln.split("|")[1].strip() for ln in lines[:3]] == ["AquaBEV (base)", "AquaBEV-Nav (full)", "depth:oracle"]
+    import cv2
+
+    img = cv2.imread(str(tmp_path / "rep" / "ablation_bev.png"))
+    assert img is not None and img.shape[0] > 100 and img.shape[1] > 4 * 192
