@@ -69,7 +69,9 @@ class BevModel:
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads
         opts.inter_op_num_threads = 1
-        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")  # no busy-waiting between frames
+        opts.add_session_config_entry(
+            "session.intra_op.allow_spinning", "0"
+        )  # no busy-waiting between frames
         opts.add_session_config_entry("session.inter_op.allow_spinning", "0")
         try:
             self.session = ort.InferenceSession(str(self.path), opts, providers=["CPUExecutionProvider"])
@@ -85,28 +87,44 @@ class BevModel:
         except TypeError as e:
             raise ModelError(f"{self.path}: metadata aquabev.grid: {e}") from None
         if mgrid != grid:
-            raise ModelError(f"{self.path}: model grid {mgrid} differs from the bus grid {grid} (bus/bev_grid.py)")
+            raise ModelError(
+                f"{self.path}: model grid {mgrid} differs from the bus grid {grid} (bus/bev_grid.py)"
+            )
         fields = _meta(props, "aquabev.fields", self.path)
         missing = [f for f in BUS_FIELDS if f not in fields]
         if missing:
             raise ModelError(f"{self.path}: model lacks fields {missing}")
         inp, net = _meta(props, "aquabev.input", self.path), _meta(props, "aquabev.net_input", self.path)
         ins = self.session.get_inputs()
-        if len(ins) != 1 or ins[0].type != "tensor(uint8)" or list(ins[0].shape) != [inp["height"], inp["width"], 3]:
-            raise ModelError(f"{self.path}: input {[(i.name, i.type, i.shape) for i in ins]} is not uint8 (H, W, 3)")
+        if (
+            len(ins) != 1
+            or ins[0].type != "tensor(uint8)"
+            or list(ins[0].shape) != [inp["height"], inp["width"], 3]
+        ):
+            raise ModelError(
+                f"{self.path}: input {[(i.name, i.type, i.shape) for i in ins]} is not uint8 (H, W, 3)"
+            )
         outs = [o.name for o in self.session.get_outputs()]
         if any(f not in outs for f in fields):
             raise ModelError(f"{self.path}: outputs {outs} do not match metadata fields {fields}")
         self.input_name = ins[0].name
-        self.info = ModelInfo(grid=mgrid, fields=list(fields), input_hw=(inp["height"], inp["width"]),
-                              net_hw=(net["height"], net["width"]), arm=props.get("aquabev.arm", ""),
-                              data_digest=props.get("aquabev.data_digest", ""),
-                              config_digest=props.get("aquabev.config_digest", ""))
+        self.info = ModelInfo(
+            grid=mgrid,
+            fields=list(fields),
+            input_hw=(inp["height"], inp["width"]),
+            net_hw=(net["height"], net["width"]),
+            arm=props.get("aquabev.arm", ""),
+            data_digest=props.get("aquabev.data_digest", ""),
+            config_digest=props.get("aquabev.config_digest", ""),
+        )
 
     def logits(self, rgb: np.ndarray) -> dict[str, np.ndarray]:
         if rgb.shape != (*self.info.input_hw, 3) or rgb.dtype != np.uint8:
-            raise FrameError("wrong_size", f"frame {rgb.shape} {rgb.dtype}, the model takes uint8 "
-                                           f"{self.info.input_hw[1]}x{self.info.input_hw[0]} RGB")
+            raise FrameError(
+                "wrong_size",
+                f"frame {rgb.shape} {rgb.dtype}, the model takes uint8 "
+                f"{self.info.input_hw[1]}x{self.info.input_hw[0]} RGB",
+            )
         out = self.session.run(self.info.fields, {self.input_name: np.ascontiguousarray(rgb)})
         return dict(zip(self.info.fields, out, strict=True))
 

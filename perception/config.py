@@ -1,4 +1,4 @@
-"""`[perception]` profile table: the inference service's model and threads, the camera source and intrinsics."""
+"""`[perception]` profile table: the inference model and threads, the camera source and intrinsics."""
 
 from __future__ import annotations
 
@@ -38,7 +38,9 @@ class CameraConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     model: str = "perception/models/aquabev_nav.onnx"  # relative paths are relative to the repository
     threads: int = 2  # onnxruntime intra-op threads
-    model_retry_s: float = 5.0  # a missing or invalid model is retried this often; frames are skipped meanwhile
+    model_retry_s: float = (
+        5.0  # a missing or invalid model is retried this often; frames are skipped meanwhile
+    )
     camera: CameraConfig = msgspec.field(default_factory=CameraConfig)
 
     def __post_init__(self) -> None:

@@ -4,9 +4,9 @@ the camera's attitude → height filter → rasterised into the same BEV fields 
 Targets come from the simulator's segmentation (class 3), as the paper's closed-loop protocol does.
 Structure: points standing above the floor, where the floor is estimated per frame as a high percentile
 of the points' height (our reading; the front end knows no seabed map), and not targets. Observability:
-on each ray, the cells from the nearest to the farthest depth return. Depth comes from the simulator (the oracle) or
-from our monocular depth network (ONNX, exported by perception/training/depth_net.py), run here with
-onnxruntime: no torch.
+on each ray, the cells from the nearest to the farthest depth return. Depth comes from the simulator
+(the oracle) or from our monocular depth network (ONNX, exported by perception/training/depth_net.py),
+run here with onnxruntime: no torch.
 """
 
 from __future__ import annotations
@@ -42,17 +42,27 @@ def level_rotation(orientation_xyzw: list[float] | tuple[float, ...]) -> np.ndar
 
 
 class DepthFrontEnd:
-    def __init__(self, depth_model: Path | None = None, threads: int = 2, grid: BevGrid = DEFAULT_GRID,
-                 max_depth_m: float = 10.0, floor_percentile: float = 95.0, floor_clearance_m: float = 0.2,
-                 max_above_m: float = 2.5, stride: int = 1):
+    def __init__(
+        self,
+        depth_model: Path | None = None,
+        threads: int = 2,
+        grid: BevGrid = DEFAULT_GRID,
+        max_depth_m: float = 10.0,
+        floor_percentile: float = 95.0,
+        floor_clearance_m: float = 0.2,
+        max_above_m: float = 2.5,
+        stride: int = 1,
+    ):
         self.grid = grid
         self.max_depth_m, self.floor_percentile = max_depth_m, floor_percentile
         self.floor_clearance_m, self.max_above_m, self.stride = floor_clearance_m, max_above_m, stride
         self.net = DepthNetRunner(depth_model, threads) if depth_model is not None else None
         self._ri, self._ai = grid.polar_index_of_cells()
 
-    def fields(self, depth: np.ndarray, seg: np.ndarray | None, cam: dict[str, float], orientation: Any) -> dict[str, np.ndarray]:
-        """depth (h, w) metres (camera z) at the intrinsics `cam` scaled to (h, w) → BEV fields (0/1 float32)."""
+    def fields(
+        self, depth: np.ndarray, seg: np.ndarray | None, cam: dict[str, float], orientation: Any
+    ) -> dict[str, np.ndarray]:
+        """depth (h, w) metres (camera z), intrinsics `cam` scaled to (h, w) → BEV fields (0/1 float32)."""
         h, w = depth.shape
         sx, sy = w / cam["width"], h / cam["height"]
         v, u = np.mgrid[0:h, 0:w]
@@ -62,7 +72,7 @@ class DepthFrontEnd:
             ok &= seg != SEG_WATER
         xc = ((u + 0.5) / sx - cam["cx"]) / cam["fx"] * z
         yc = ((v + 0.5) / sy - cam["cy"]) / cam["fy"] * z
-        pts = (level_rotation(orientation) @ np.stack([xc[ok], yc[ok], z[ok]]))  # (3, N) level frame
+        pts = level_rotation(orientation) @ np.stack([xc[ok], yc[ok], z[ok]])  # (3, N) level frame
         is_target = (seg[ok] == SEG_TARGET) if seg is not None else np.zeros(pts.shape[1], bool)
         g = self.grid
         out = {k: np.zeros(g.shape, np.float32) for k in ("structure", "target", "observability")}
@@ -99,7 +109,9 @@ class DepthFrontEnd:
             depth = np.load(Path(root) / frame["depth"])[:: self.stride, :: self.stride]
             seg = seg[:: self.stride, :: self.stride]
         else:
-            rgb = cv2.cvtColor(cv2.imread(str(Path(root) / frame["rgb"]), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+            rgb = cv2.cvtColor(
+                cv2.imread(str(Path(root) / frame["rgb"]), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB
+            )
             depth = self.net(rgb)
             seg = cv2.resize(seg, (depth.shape[1], depth.shape[0]), interpolation=cv2.INTER_NEAREST)
         return self.fields(depth, seg, cam, frame["pose"]["orientation"])

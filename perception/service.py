@@ -22,8 +22,13 @@ NAME = "perception"
 
 
 class PerceptionService(Service):
-    def __init__(self, bus: Bus | None = None, clock: Clock | None = None, config: Any = None,
-                 model_path: str | None = None):
+    def __init__(
+        self,
+        bus: Bus | None = None,
+        clock: Clock | None = None,
+        config: Any = None,
+        model_path: str | None = None,
+    ):
         super().__init__(NAME, bus, clock, config)
         self.cfg: PerceptionConfig = getattr(self.profile, "perception", None) or PerceptionConfig()
         self.model_path = model_path or str(self.cfg.model_path())
@@ -45,8 +50,11 @@ class PerceptionService(Service):
         self.core = BevCore(model)
         self.state = "ok"
         info = model.info
-        self.log("info", f"model {self.model_path} loaded: arm {info.arm!r}, input {info.input_hw[1]}x"
-                         f"{info.input_hw[0]}, {self.cfg.threads} threads")
+        self.log(
+            "info",
+            f"model {self.model_path} loaded: arm {info.arm!r}, input {info.input_hw[1]}x"
+            f"{info.input_hw[0]}, {self.cfg.threads} threads",
+        )
 
     def _retry_model(self) -> None:
         if self.core is None:
@@ -67,11 +75,15 @@ class PerceptionService(Service):
             return
         self.publish("perception/bev", grid)
         ms = (time.perf_counter() - t0) * 1e3
-        self.publish("perception/latency", messages.Latency(stamp_ns=stamp_of(msg), service=NAME, latency_ms=ms))
+        self.publish(
+            "perception/latency", messages.Latency(stamp_ns=stamp_of(msg), service=NAME, latency_ms=ms)
+        )
         self.count("frames")
 
 
-def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None, argv: list[str] | None = None) -> int:
+def main(
+    bus: Bus | None = None, clock: Clock | None = None, config: Any = None, argv: list[str] | None = None
+) -> int:
     import argparse
     import sys
 

@@ -15,24 +15,32 @@ from aquabev.errors import CliError, UsageError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    t = sub.add_parser("train", help="train AquaBEV-Nav (base stage, then the nav stage) from a dataset",
-                       description="Train one ablation arm: the base AquaBEV stage on occupancy, the depth-fed "
-                                   "teacher when distillation is on, then the AquaBEV-Nav stage with the anchor "
-                                   "and the arm's objectives. Re-running resumes from OUT's checkpoints.")
+    t = sub.add_parser(
+        "train",
+        help="train AquaBEV-Nav (base stage, then the nav stage) from a dataset",
+        description="Train one ablation arm: the base AquaBEV stage on occupancy, the depth-fed "
+        "teacher when distillation is on, then the AquaBEV-Nav stage with the anchor "
+        "and the arm's objectives. Re-running resumes from OUT's checkpoints.",
+    )
     t.add_argument("config", type=Path, help="training config (perception/training/configs/ARM.toml)")
     t.add_argument("--data", type=Path, required=True, help="dataset folder (with manifest.json)")
     t.add_argument("--out", type=Path, required=True, help="run folder: checkpoints, metrics.jsonl, model.pt")
     t.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     t.add_argument("--base-from", type=Path, help="reuse a finished base-stage checkpoint (e.g. RUN/base.pt)")
-    t.add_argument("--teacher-from", type=Path, help="reuse a finished teacher checkpoint (e.g. RUN/teacher.pt)")
+    t.add_argument(
+        "--teacher-from", type=Path, help="reuse a finished teacher checkpoint (e.g. RUN/teacher.pt)"
+    )
     t.set_defaults(func=cmd_train)
 
-    e = sub.add_parser("eval", help="evaluate a model or a depth front end with the paper's protocol",
-                       description="Per-frame IoU/precision/recall/mass for occupancy, structure and target; "
-                                   "accumulated world maps (max and mean fusion); false positives by cause; a "
-                                   "bootstrap noise floor. MODEL: FILE.onnx, FILE.pt, depth:oracle or "
-                                   "depth:FILE.onnx. With --ablation RUNS: every arm in RUNS/<arm>/ plus the "
-                                   "--baseline front ends, as ablation.md and PNG figures in --report.")
+    e = sub.add_parser(
+        "eval",
+        help="evaluate a model or a depth front end with the paper's protocol",
+        description="Per-frame IoU/precision/recall/mass for occupancy, structure and target; "
+        "accumulated world maps (max and mean fusion); false positives by cause; a "
+        "bootstrap noise floor. MODEL: FILE.onnx, FILE.pt, depth:oracle or "
+        "depth:FILE.onnx. With --ablation RUNS: every arm in RUNS/<arm>/ plus the "
+        "--baseline front ends, as ablation.md and PNG figures in --report.",
+    )
     e.add_argument("model", nargs="?", help="FILE.onnx | FILE.pt | depth:oracle | depth:FILE.onnx")
     e.add_argument("--data", type=Path, required=True, help="dataset folder (with manifest.json)")
     e.add_argument("--split", default="test", help="split to evaluate (default test)")
@@ -40,14 +48,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--report", type=Path, help="folder for eval.json/eval.md (or ablation.md and figures)")
     e.add_argument("--ablation", type=Path, metavar="RUNS", help="evaluate every arm folder in RUNS")
     e.add_argument("--baseline", action="append", default=[], help="extra MODEL specs for the ablation table")
-    e.add_argument("--bootstrap", type=int, default=2000, help="frame resamples for the noise floor (default 2000)")
+    e.add_argument(
+        "--bootstrap", type=int, default=2000, help="frame resamples for the noise floor (default 2000)"
+    )
     e.add_argument("--threads", type=int, default=2, help="inference threads (default 2)")
     e.set_defaults(func=cmd_eval)
 
-    x = sub.add_parser("export", help="export a trained checkpoint to the ONNX runtime contract",
-                       description="uint8 RGB HxWx3 in (resize and normalisation in the graph), logits per "
-                                   "field out, metadata: grid, fields, input size, version, data/config "
-                                   "digests. Checks PyTorch against onnxruntime after writing.")
+    x = sub.add_parser(
+        "export",
+        help="export a trained checkpoint to the ONNX runtime contract",
+        description="uint8 RGB HxWx3 in (resize and normalisation in the graph), logits per "
+        "field out, metadata: grid, fields, input size, version, data/config "
+        "digests. Checks PyTorch against onnxruntime after writing.",
+    )
     x.add_argument("checkpoint", type=Path, help="model.pt from `aquabev train` (or a depth-net checkpoint)")
     x.add_argument("out", type=Path, help="OUT.onnx")
     x.set_defaults(func=cmd_export)
@@ -57,7 +70,9 @@ def _need_torch() -> None:
     try:
         import torch  # noqa: F401
     except ImportError:
-        raise UsageError("PyTorch is not installed: install the train extra (pip install '.[train]')") from None
+        raise UsageError(
+            "PyTorch is not installed: install the train extra (pip install '.[train]')"
+        ) from None
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -94,11 +109,21 @@ def cmd_eval(args: argparse.Namespace) -> int:
                 raise UsageError("eval --ablation needs --report DIR")
             if not args.ablation.is_dir():
                 raise UsageError(f"{args.ablation}: no such runs folder")
-            print(evaluate.ablation(args.ablation, args.data, args.report, args.baseline, args.split,
-                                    args.bootstrap, args.threads))
+            print(
+                evaluate.ablation(
+                    args.ablation,
+                    args.data,
+                    args.report,
+                    args.baseline,
+                    args.split,
+                    args.bootstrap,
+                    args.threads,
+                )
+            )
             return 0
-        r = evaluate.evaluate(evaluate.load_predictor(args.model, args.threads), args.data, args.split,
-                              args.bootstrap)
+        r = evaluate.evaluate(
+            evaluate.load_predictor(args.model, args.threads), args.data, args.split, args.bootstrap
+        )
     except (dataset.DatasetError, evaluate.EvalError, FileNotFoundError, ValueError) as e:
         raise UsageError(str(e)) from None
     r = {"model": args.model, **r}
@@ -136,8 +161,10 @@ def cmd_export(args: argparse.Namespace) -> int:
             res = export.export(args.checkpoint, args.out)
         except export.ExportError as e:
             raise CliError(str(e), 1) from None
-    print(f"wrote {res['path']} ({res['bytes'] / 1e6:.2f} MB); PyTorch vs onnxruntime max |Δlogit| "
-          f"{res['max_abs_diff']:.2e}")
+    print(
+        f"wrote {res['path']} ({res['bytes'] / 1e6:.2f} MB); PyTorch vs onnxruntime max |Δlogit| "
+        f"{res['max_abs_diff']:.2e}"
+    )
     return 0
 
 

@@ -54,7 +54,7 @@ def grid_of(man: dict[str, Any], where: str = "manifest.json") -> BevGrid:
 
 
 class PolarLabeler:
-    """BEV (rows, cols) 0/1 → polar (R, A): a bin is 1 if any cell inside it, or the cell at its centre, is 1."""
+    """BEV (rows, cols) 0/1 → polar (R, A): a bin is 1 if a cell inside it, or the cell at its centre, is."""
 
     def __init__(self, grid: BevGrid):
         self.grid = grid
@@ -106,7 +106,9 @@ class Frames:
 
     rgb: torch.Tensor  # (N, 3, h, w) uint8, resized to the network input
     depth: torch.Tensor  # (N, 1, h, w) float16 metres, clipped
-    labels: dict[str, torch.Tensor]  # BEV (N, rows, cols) float32: occupancy, structure, target, observability
+    labels: dict[
+        str, torch.Tensor
+    ]  # BEV (N, rows, cols) float32: occupancy, structure, target, observability
     polar: dict[str, torch.Tensor]  # polar (N, R, A) float32, same keys
     first_hit: torch.Tensor  # (N, A) int64
     ray_valid: torch.Tensor  # (N, A) bool
@@ -117,8 +119,14 @@ class Frames:
         return int(self.rgb.shape[0])
 
 
-def load_split(root: Path, split: str, input_hw: tuple[int, int], limit: int | None = None,
-               d_fill_cells: float = 1e3, stride: int = 1) -> Frames:
+def load_split(
+    root: Path,
+    split: str,
+    input_hw: tuple[int, int],
+    limit: int | None = None,
+    d_fill_cells: float = 1e3,
+    stride: int = 1,
+) -> Frames:
     import torch
 
     from perception.training import model as model_mod
@@ -161,11 +169,14 @@ def load_split(root: Path, split: str, input_hw: tuple[int, int], limit: int | N
         valids.append(ok)
         dists.append(target_distance(lbl["target"], d_fill_cells))
     return Frames(
-        rgb=torch.stack(rgbs), depth=torch.stack(depths),
+        rgb=torch.stack(rgbs),
+        depth=torch.stack(depths),
         labels={k: torch.from_numpy(np.stack(v)) for k, v in bev.items()},
         polar={k: torch.from_numpy(np.stack(v)) for k, v in pol.items()},
-        first_hit=torch.from_numpy(np.stack(hits)), ray_valid=torch.from_numpy(np.stack(valids)),
-        target_dist=torch.from_numpy(np.stack(dists)), meta=entries,
+        first_hit=torch.from_numpy(np.stack(hits)),
+        ray_valid=torch.from_numpy(np.stack(valids)),
+        target_dist=torch.from_numpy(np.stack(dists)),
+        meta=entries,
     )
 
 

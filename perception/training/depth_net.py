@@ -10,9 +10,9 @@ the BEV model's input contract (uint8 RGB HxWx3, resize and normalise in the gra
 from __future__ import annotations
 
 import json
-import warnings
 import math
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +30,9 @@ VERSION = "1"
 
 
 def _conv(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
-    return nn.Sequential(nn.Conv2d(cin, cout, 3, stride, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, 3, stride, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True)
+    )
 
 
 class DepthNet(nn.Module):
@@ -89,13 +91,31 @@ def train(config: Path, data: Path, out: Path, seed: int = 0) -> Path:
             sched.step()
             step += 1
             losses.append(float(loss.detach()))
-            log.write(json.dumps({"arm": cfg.arm, "stage": "depth", "epoch": epoch, "step": step, "loss": losses[-1]}) + "\n")
+            log.write(
+                json.dumps(
+                    {"arm": cfg.arm, "stage": "depth", "epoch": epoch, "step": step, "loss": losses[-1]}
+                )
+                + "\n"
+            )
         log.flush()
-        print(f"[depth] epoch {epoch} L1(log depth) {np.mean(losses):.4f} ({time.time() - t0:.0f} s)", flush=True)
+        print(
+            f"[depth] epoch {epoch} L1(log depth) {np.mean(losses):.4f} ({time.time() - t0:.0f} s)",
+            flush=True,
+        )
     path = out / "model.pt"
-    torch.save({"kind": "depth", "model": net.state_dict(), "width": cfg.depth.width,
-                "max_depth_m": cfg.depth.max_depth_m, "input_hw": hw, "config_digest": digest,
-                "data_digest": ds.digest(data), "camera": ds.load_manifest(data)["camera"]}, path)
+    torch.save(
+        {
+            "kind": "depth",
+            "model": net.state_dict(),
+            "width": cfg.depth.width,
+            "max_depth_m": cfg.depth.max_depth_m,
+            "input_hw": hw,
+            "config_digest": digest,
+            "data_digest": ds.digest(data),
+            "camera": ds.load_manifest(data)["camera"],
+        },
+        path,
+    )
     log.close()
     return path
 
@@ -120,12 +140,23 @@ def export(checkpoint: Path, out: Path) -> dict[str, Any]:
     cam_hw = (int(ck["camera"]["height"]), int(ck["camera"]["width"]))
     with warnings.catch_warnings():  # the tracer's notes on constant shapes are expected here
         warnings.simplefilter("ignore")
-        torch.onnx.export(wrapper, (torch.zeros((*cam_hw, 3), dtype=torch.uint8),), str(out), input_names=["image"],
-                          output_names=["depth"], opset_version=17, dynamo=False)
+        torch.onnx.export(
+            wrapper,
+            (torch.zeros((*cam_hw, 3), dtype=torch.uint8),),
+            str(out),
+            input_names=["image"],
+            output_names=["depth"],
+            opset_version=17,
+            dynamo=False,
+        )
     m = onnx.load(str(out))
-    for k, v in {"aquabev.kind": "depth", "aquabev.version": VERSION,
-                 "aquabev.input": json.dumps({"height": cam_hw[0], "width": cam_hw[1], "format": "uint8 RGB HWC"}),
-                 "aquabev.data_digest": ck["data_digest"], "aquabev.config_digest": ck["config_digest"]}.items():
+    for k, v in {
+        "aquabev.kind": "depth",
+        "aquabev.version": VERSION,
+        "aquabev.input": json.dumps({"height": cam_hw[0], "width": cam_hw[1], "format": "uint8 RGB HWC"}),
+        "aquabev.data_digest": ck["data_digest"],
+        "aquabev.config_digest": ck["config_digest"],
+    }.items():
         m.metadata_props.append(onnx.StringStringEntryProto(key=k, value=v))
     onnx.save(m, str(out))
     wrapper.eval()

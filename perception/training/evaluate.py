@@ -23,8 +23,14 @@ from perception.training import metrics as M
 
 Predictor = Callable[[dict[str, Any], Path], dict[str, np.ndarray]]
 ARM_ORDER = ("base", "rad", "sfp", "tgt", "distill", "nav")
-ARM_LABEL = {"base": "AquaBEV (base)", "rad": "+ L_rad", "sfp": "+ L_sfp", "tgt": "+ L_tgt",
-             "distill": "+ distillation", "nav": "AquaBEV-Nav (full)"}
+ARM_LABEL = {
+    "base": "AquaBEV (base)",
+    "rad": "+ L_rad",
+    "sfp": "+ L_sfp",
+    "tgt": "+ L_tgt",
+    "distill": "+ distillation",
+    "nav": "AquaBEV-Nav (full)",
+}
 
 
 class EvalError(Exception):
@@ -81,8 +87,9 @@ def read_labels(root: Path, frame: dict[str, Any]) -> dict[str, np.ndarray]:
     return lbl
 
 
-def evaluate(predict: Predictor, data: Path, split: str = "test", bootstrap_n: int = 2000,
-             keep: int = 0) -> dict[str, Any]:
+def evaluate(
+    predict: Predictor, data: Path, split: str = "test", bootstrap_n: int = 2000, keep: int = 0
+) -> dict[str, Any]:
     """The protocol on one split. keep > 0 also returns that many frames' predictions (for figures)."""
     man = ds.load_manifest(data)
     grid = ds.grid_of(man)
@@ -109,16 +116,25 @@ def evaluate(predict: Predictor, data: Path, split: str = "test", bootstrap_n: i
             for k in ("structure", "target"):
                 for cause, n in M.fp_decomposition(probs[k], lbl[k], lbl["observability"], grid).items():
                     fp[k][cause] += n
-            bearing += M.same_bearing_range_error(probs["structure"], lbl["structure"], lbl["observability"], grid)
+            bearing += M.same_bearing_range_error(
+                probs["structure"], lbl["structure"], lbl["observability"], grid
+            )
             wm.add(i, probs, lbl)
             if len(kept) < keep:
                 kept.append({"frame": f, "probs": probs, "labels": lbl})
         for k, mets in wm.metrics().items():
             for name, v in mets.items():
                 world_metrics[k][name].append(v)
-    out: dict[str, Any] = {"split": split, "frames": len(entries), "trajectories": len(trajs),
-                           "worlds": sorted(worlds), "per_frame": {}, "noise_floor_iou": {}, "world_maps": {},
-                           "fp_decomposition": {}}
+    out: dict[str, Any] = {
+        "split": split,
+        "frames": len(entries),
+        "trajectories": len(trajs),
+        "worlds": sorted(worlds),
+        "per_frame": {},
+        "noise_floor_iou": {},
+        "world_maps": {},
+        "fp_decomposition": {},
+    }
     for k, mets in per.items():
         out["per_frame"][k] = {name: M.nanmean(v) for name, v in mets.items()}
         out["noise_floor_iou"][k] = M.bootstrap_std(np.array(mets["iou"]), n=bootstrap_n)
@@ -126,8 +142,10 @@ def evaluate(predict: Predictor, data: Path, split: str = "test", bootstrap_n: i
         out["world_maps"][k] = {name: M.nanmean(v) for name, v in mets.items()}
     for k, causes in fp.items():
         total = sum(causes.values())
-        out["fp_decomposition"][k] = {"false_positive_cells": total,
-                                      **{c: (n / total if total else math.nan) for c, n in causes.items()}}
+        out["fp_decomposition"][k] = {
+            "false_positive_cells": total,
+            **{c: (n / total if total else math.nan) for c, n in causes.items()},
+        }
     out["same_bearing_range_error_m"] = float(np.median(bearing)) if bearing else math.nan
     if keep:
         out["_kept"] = kept
@@ -140,33 +158,58 @@ def pct(v: float) -> str:
 
 def table(rows: list[tuple[str, dict[str, Any]]]) -> str:
     """Markdown: per-frame IoU/P/R (%) of each field, mass ratio, noise floor, world maps, FP split."""
-    lines = ["| arm | occ IoU | occ P | occ R | str IoU | str P | str R | str mass | tgt IoU | tgt P | tgt R | tgt mass |"
-             " ±str | ±tgt |", "|" + "---|" * 14]
+    lines = [
+        "| arm | occ IoU | occ P | occ R | str IoU | str P | str R | str mass | tgt IoU | tgt P | tgt R |"
+        " tgt mass |"
+        " ±str | ±tgt |",
+        "|" + "---|" * 14,
+    ]
     for name, r in rows:
         pf, nf = r["per_frame"], r["noise_floor_iou"]
         cells = []
         for k in ("occupancy", "structure", "target"):
             m = pf.get(k, {})
-            cells += [pct(m.get("iou", math.nan)), pct(m.get("precision", math.nan)), pct(m.get("recall", math.nan))]
+            cells += [
+                pct(m.get("iou", math.nan)),
+                pct(m.get("precision", math.nan)),
+                pct(m.get("recall", math.nan)),
+            ]
             if k != "occupancy":
                 cells.append(f"{m.get('mass_ratio', math.nan):.2f}")
         cells += [pct(nf.get("structure", math.nan)), pct(nf.get("target", math.nan))]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    lines += ["", "Accumulated world maps (mean over trajectories), %:", "",
-              "| arm | str max IoU | str max P | str mean IoU | str mean P | tgt max IoU | tgt max P | tgt mean IoU |"
-              " tgt mean P |", "|" + "---|" * 9]
+    lines += [
+        "",
+        "Accumulated world maps (mean over trajectories), %:",
+        "",
+        "| arm | str max IoU | str max P | str mean IoU | str mean P | tgt max IoU | tgt max P |"
+        " tgt mean IoU |"
+        " tgt mean P |",
+        "|" + "---|" * 9,
+    ]
     for name, r in rows:
         w = r["world_maps"]
-        cells = [pct(w.get(k, {}).get(m, math.nan)) for k in ("structure", "target")
-                 for m in ("max_iou", "max_precision", "mean_iou", "mean_precision")]
+        cells = [
+            pct(w.get(k, {}).get(m, math.nan))
+            for k in ("structure", "target")
+            for m in ("max_iou", "max_precision", "mean_iou", "mean_precision")
+        ]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    lines += ["", "False positives by cause (% of FP cells) and same-bearing range error:", "",
-              "| arm | str extent | str range | str halluc. | tgt extent | tgt range | tgt halluc. | str range err m |",
-              "|" + "---|" * 8]
+    lines += [
+        "",
+        "False positives by cause (% of FP cells) and same-bearing range error:",
+        "",
+        "| arm | str extent | str range | str halluc. | tgt extent | tgt range | tgt halluc. |"
+        " str range err m |",
+        "|" + "---|" * 8,
+    ]
     for name, r in rows:
         d = r["fp_decomposition"]
-        cells = [pct(d.get(k, {}).get(c, math.nan)) for k in ("structure", "target")
-                 for c in ("extent", "range", "hallucination")]
+        cells = [
+            pct(d.get(k, {}).get(c, math.nan))
+            for k in ("structure", "target")
+            for c in ("extent", "range", "hallucination")
+        ]
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {r['same_bearing_range_error_m']:.2f} |")
     return "\n".join(lines) + "\n"
 
@@ -188,7 +231,10 @@ def figure(data: Path, kept_by_arm: list[tuple[str, list[dict[str, Any]]]], out:
         h = bev.shape[0]
         rgb = ds.read_rgb(data / first["frame"]["rgb"])
         rgb = cv2.resize(rgb, (int(rgb.shape[1] * h / rgb.shape[0]), h))
-        cells = [np.pad(c, ((2, 2), (2, 2), (0, 0))) for c in [rgb, bev] + [_bev_rgb(k[i]["probs"]) for _, k in kept_by_arm]]
+        cells = [
+            np.pad(c, ((2, 2), (2, 2), (0, 0)))
+            for c in [rgb, bev] + [_bev_rgb(k[i]["probs"]) for _, k in kept_by_arm]
+        ]
         widths = [c.shape[1] for c in cells]
         rows.append(np.concatenate(cells, axis=1))
     header = np.zeros((24, rows[0].shape[1], 3), np.uint8)
@@ -204,11 +250,20 @@ def _json_ready(r: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in r.items() if not k.startswith("_")}
 
 
-def ablation(runs: Path, data: Path, report: Path, baselines: list[str], split: str = "test",
-             bootstrap_n: int = 2000, threads: int = 2) -> str:
+def ablation(
+    runs: Path,
+    data: Path,
+    report: Path,
+    baselines: list[str],
+    split: str = "test",
+    bootstrap_n: int = 2000,
+    threads: int = 2,
+) -> str:
     """Evaluate RUNS/<arm>/model.onnx (else model.pt) for every arm there, then the baselines."""
-    arms = sorted((d for d in runs.iterdir() if d.is_dir()),
-                  key=lambda d: ARM_ORDER.index(d.name) if d.name in ARM_ORDER else 99)
+    arms = sorted(
+        (d for d in runs.iterdir() if d.is_dir()),
+        key=lambda d: ARM_ORDER.index(d.name) if d.name in ARM_ORDER else 99,
+    )
     specs: list[tuple[str, str]] = []
     for d in arms:
         m = d / "model.onnx" if (d / "model.onnx").exists() else d / "model.pt"
@@ -223,8 +278,11 @@ def ablation(runs: Path, data: Path, report: Path, baselines: list[str], split: 
         r = evaluate(load_predictor(spec, threads), data, split, bootstrap_n, keep=4)
         kept.append((name, r.pop("_kept")))
         rows.append((name, r))
-        print(f"evaluated {name}: structure IoU {pct(r['per_frame']['structure']['iou'])}, "
-              f"target IoU {pct(r['per_frame']['target']['iou'])}", flush=True)
+        print(
+            f"evaluated {name}: structure IoU {pct(r['per_frame']['structure']['iou'])}, "
+            f"target IoU {pct(r['per_frame']['target']['iou'])}",
+            flush=True,
+        )
     md = f"# Objective ablation on `{data.name}` ({split} split)\n\n" + table(rows)
     (report / "ablation.md").write_text(md)
     (report / "ablation.json").write_text(json.dumps({n: r for n, r in rows}, indent=1))

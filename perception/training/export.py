@@ -68,7 +68,9 @@ def metadata(net: AquaBevNet, ck: dict[str, Any], cam_hw: tuple[int, int]) -> di
         "aquabev.version": CONTRACT_VERSION,
         "aquabev.grid": json.dumps({k: getattr(g, k) for k in g.__dataclass_fields__}),
         "aquabev.fields": json.dumps(list(FIELDS)),
-        "aquabev.input": json.dumps({"height": cam_hw[0], "width": cam_hw[1], "channels": 3, "format": "uint8 RGB HWC"}),
+        "aquabev.input": json.dumps(
+            {"height": cam_hw[0], "width": cam_hw[1], "channels": 3, "format": "uint8 RGB HWC"}
+        ),
         "aquabev.net_input": json.dumps({"height": net.cfg.input_h, "width": net.cfg.input_w}),
         "aquabev.arm": str(ck.get("arm", "")),
         "aquabev.data_digest": str(ck.get("data_digest", "")),
@@ -91,8 +93,16 @@ def export(checkpoint: Path, out: Path, cam_hw: tuple[int, int] | None = None) -
     out.parent.mkdir(parents=True, exist_ok=True)
     with warnings.catch_warnings():  # the tracer's notes on constant shapes are expected here
         warnings.simplefilter("ignore")
-        torch.onnx.export(wrapper, (dummy,), str(out), input_names=["image"], output_names=list(FIELDS),
-                          opset_version=OPSET, dynamo=False, do_constant_folding=True)
+        torch.onnx.export(
+            wrapper,
+            (dummy,),
+            str(out),
+            input_names=["image"],
+            output_names=list(FIELDS),
+            opset_version=OPSET,
+            dynamo=False,
+            do_constant_folding=True,
+        )
     m = onnx.load(str(out))
     for k, v in metadata(net, ck, cam_hw).items():
         m.metadata_props.append(onnx.StringStringEntryProto(key=k, value=v))

@@ -13,7 +13,9 @@ import torch.nn.functional as F
 EPS = 1e-6
 
 
-def masked_bce(logits: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, pos_weight: float = 1.0) -> torch.Tensor:
+def masked_bce(
+    logits: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, pos_weight: float = 1.0
+) -> torch.Tensor:
     """Task loss of one field: BCE over the cells the mask keeps (observability masking)."""
     pw = torch.tensor(pos_weight, dtype=logits.dtype, device=logits.device)
     per = F.binary_cross_entropy_with_logits(logits, target, reduction="none", pos_weight=pw)
@@ -48,8 +50,14 @@ def radial(p: torch.Tensor, q: torch.Tensor, dr_m: float, valid: torch.Tensor | 
     return dr_m * (emd * ok).sum() / n
 
 
-def spatial_fp(p: torch.Tensor, y: torch.Tensor, dist_cells: torch.Tensor, d_max_cells: float, cell_m: float,
-               mask: torch.Tensor | None = None) -> torch.Tensor:
+def spatial_fp(
+    p: torch.Tensor,
+    y: torch.Tensor,
+    dist_cells: torch.Tensor,
+    d_max_cells: float,
+    cell_m: float,
+    mask: torch.Tensor | None = None,
+) -> torch.Tensor:
     """L_sfp = δ · Σ p(1−y) min(D, D_max) / (Σ p(1−y) + ε), per frame, averaged over the batch.
 
     dist_cells: (B, rows, cols) distance of each cell from the nearest true target cell, in cells (a frame
@@ -64,8 +72,14 @@ def spatial_fp(p: torch.Tensor, y: torch.Tensor, dist_cells: torch.Tensor, d_max
     return (cell_m * num / den).mean()
 
 
-def target_transport(p: torch.Tensor, q: torch.Tensor, dr_m: float, dtheta_rad: float, ref_range_m: float = 5.0,
-                     mask: torch.Tensor | None = None) -> torch.Tensor:
+def target_transport(
+    p: torch.Tensor,
+    q: torch.Tensor,
+    dr_m: float,
+    dtheta_rad: float,
+    ref_range_m: float = 5.0,
+    mask: torch.Tensor | None = None,
+) -> torch.Tensor:
     """L_tgt: EMD of the normalised target distribution along range (m) plus along azimuth (rad, in metres
     at the reference range). Our reading: the distributions are the frame's target mass marginals over range
     and over azimuth; frames without a true target are skipped. p, q: polar (B, R, A)."""

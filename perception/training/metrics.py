@@ -30,8 +30,12 @@ def field_metrics(p: np.ndarray, y: np.ndarray, mask: np.ndarray, thr: float = T
     m = mask > 0
     pb, yb = (p >= thr) & m, (y > 0) & m
     tp, fp, fn = float((pb & yb).sum()), float((pb & ~yb).sum()), float((~pb & yb).sum())
-    return {"iou": _div(tp, tp + fp + fn), "precision": _div(tp, tp + fp), "recall": _div(tp, tp + fn),
-            "mass_ratio": _div(float((p * m).sum()), float(yb.sum()))}
+    return {
+        "iou": _div(tp, tp + fp + fn),
+        "precision": _div(tp, tp + fp),
+        "recall": _div(tp, tp + fn),
+        "mass_ratio": _div(float((p * m).sum()), float(yb.sum())),
+    }
 
 
 def frame_metrics(probs: dict[str, np.ndarray], labels: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
@@ -49,8 +53,10 @@ def split_iou(probs: dict[str, np.ndarray], labels: dict[str, np.ndarray]) -> di
     out = {}
     for k in EVAL_FIELDS:
         if k in probs:
-            out[k] = nanmean(field_metrics(probs[k][i], labels[k][i], labels["observability"][i])["iou"]
-                             for i in range(len(probs[k])))
+            out[k] = nanmean(
+                field_metrics(probs[k][i], labels[k][i], labels["observability"][i])["iou"]
+                for i in range(len(probs[k]))
+            )
     return out
 
 
@@ -64,10 +70,16 @@ def bootstrap_std(values: np.ndarray, n: int = 2000, seed: int = 0) -> float:
     return float(v[idx].mean(axis=1).std())
 
 
-def fp_decomposition(p: np.ndarray, y: np.ndarray, mask: np.ndarray, grid: BevGrid, extent_m: float = 0.3,
-                     thr: float = THRESHOLD) -> dict[str, int]:
+def fp_decomposition(
+    p: np.ndarray,
+    y: np.ndarray,
+    mask: np.ndarray,
+    grid: BevGrid,
+    extent_m: float = 0.3,
+    thr: float = THRESHOLD,
+) -> dict[str, int]:
     """False-positive cells by cause: `extent` (within extent_m of a true cell: spill beyond the object),
-    `range` (else, on a ray that holds a true cell: misplaced along the bearing), `hallucination` (neither)."""
+    `range` (else, on a ray holding a true cell: misplaced along the bearing), `hallucination` (neither)."""
     m = mask > 0
     fp = (p >= thr) & (y == 0) & m
     if not fp.any():
@@ -84,7 +96,11 @@ def fp_decomposition(p: np.ndarray, y: np.ndarray, mask: np.ndarray, grid: BevGr
     rays_true[-1] = False  # index -1: outside the fan
     on_true_ray = rays_true[ai]
     rng = fp & ~extent & on_true_ray
-    return {"extent": int(extent.sum()), "range": int(rng.sum()), "hallucination": int((fp & ~extent & ~rng).sum())}
+    return {
+        "extent": int(extent.sum()),
+        "range": int(rng.sum()),
+        "hallucination": int((fp & ~extent & ~rng).sum()),
+    }
 
 
 def same_bearing_range_error(p: np.ndarray, y: np.ndarray, mask: np.ndarray, grid: BevGrid) -> list[float]:
@@ -113,14 +129,18 @@ class WorldMap:
         self.grid = grid
         x, y = grid.cell_xy
         self.fan = grid.in_fov()
-        pts = [frames.bev_to_world(x[self.fan], y[self.fan], p["position"][0], p["position"][1], p["yaw"])
-               for p in poses]
+        pts = [
+            frames.bev_to_world(x[self.fan], y[self.fan], p["position"][0], p["position"][1], p["yaw"])
+            for p in poses
+        ]
         n = np.concatenate([q[0] for q in pts])
         e = np.concatenate([q[1] for q in pts])
         self.n0, self.e0 = n.min() - grid.cell_m, e.min() - grid.cell_m
         self.shape = (int((n.max() - self.n0) / grid.cell_m) + 2, int((e.max() - self.e0) / grid.cell_m) + 2)
-        self.idx = [(((q[0] - self.n0) / grid.cell_m).astype(int), ((q[1] - self.e0) / grid.cell_m).astype(int))
-                    for q in pts]
+        self.idx = [
+            (((q[0] - self.n0) / grid.cell_m).astype(int), ((q[1] - self.e0) / grid.cell_m).astype(int))
+            for q in pts
+        ]
         self.max: dict[str, np.ndarray] = {}
         self.sum: dict[str, np.ndarray] = {}
         self.count = np.zeros(self.shape)
@@ -147,6 +167,10 @@ class WorldMap:
             mean = self.sum[k] / np.maximum(self.count, 1)
             mx = field_metrics(self.max[k], self.true[k], self.seen)
             mn = field_metrics(mean, self.true[k], self.seen)
-            out[k] = {"max_iou": mx["iou"], "max_precision": mx["precision"],
-                      "mean_iou": mn["iou"], "mean_precision": mn["precision"]}
+            out[k] = {
+                "max_iou": mx["iou"],
+                "max_precision": mx["precision"],
+                "mean_iou": mn["iou"],
+                "mean_precision": mn["precision"],
+            }
         return out

@@ -18,7 +18,12 @@ from bus import frames
 from bus.bev_grid import DEFAULT_GRID, BevGrid
 
 SEA_DEPTH_M = 3.0
-COLORS = {"water": (25, 70, 120), "seabed": (160, 140, 95), "structure": (95, 95, 105), "target": (235, 120, 40)}
+COLORS = {
+    "water": (25, 70, 120),
+    "seabed": (160, 140, 95),
+    "structure": (95, 95, 105),
+    "target": (235, 120, 40),
+}
 
 
 def camera(width: int, height: int, hfov_deg: float) -> dict[str, float]:
@@ -35,7 +40,9 @@ def _rays(cam: dict[str, float], w: int, h: int, pitch: float) -> np.ndarray:
     return np.stack([cp - sp * yc, xc, sp + cp * yc], axis=-1)  # (h, w, 3), camera-z component is 1
 
 
-def cast(rays: np.ndarray, h_cam: float, cyl: np.ndarray, discs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def cast(
+    rays: np.ndarray, h_cam: float, cyl: np.ndarray, discs: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(t = camera-z depth, class id, hit points (.., 3) in the level bev frame) for each ray."""
     t = np.full(rays.shape[:2], np.inf)
     cls = np.zeros(rays.shape[:2], dtype=np.uint8)
@@ -60,8 +67,14 @@ def cast(rays: np.ndarray, h_cam: float, cyl: np.ndarray, discs: np.ndarray) -> 
     return t, cls, pts
 
 
-def render(cam: dict[str, float], h_cam: float, pitch: float, cyl: np.ndarray, discs: np.ndarray,
-           rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def render(
+    cam: dict[str, float],
+    h_cam: float,
+    pitch: float,
+    cyl: np.ndarray,
+    discs: np.ndarray,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     w, h = int(cam["width"]), int(cam["height"])
     t, cls, _ = cast(_rays(cam, w, h, pitch), h_cam, cyl, discs)
     img = np.zeros((h, w, 3), np.float32)
@@ -74,8 +87,9 @@ def render(cam: dict[str, float], h_cam: float, pitch: float, cyl: np.ndarray, d
     return img.clip(0, 255).astype(np.uint8), depth, cls
 
 
-def labels(cam: dict[str, float], h_cam: float, pitch: float, cyl: np.ndarray, discs: np.ndarray,
-           grid: BevGrid) -> dict[str, np.ndarray]:
+def labels(
+    cam: dict[str, float], h_cam: float, pitch: float, cyl: np.ndarray, discs: np.ndarray, grid: BevGrid
+) -> dict[str, np.ndarray]:
     x, y = grid.cell_xy
     structure = np.zeros(grid.shape, np.uint8)
     target = np.zeros(grid.shape, np.uint8)
@@ -89,12 +103,25 @@ def labels(cam: dict[str, float], h_cam: float, pitch: float, cyl: np.ndarray, d
     obs = np.zeros(grid.shape, np.uint8)
     obs[row[inside], col[inside]] = 1
     obs &= grid.in_fov().astype(np.uint8)
-    return {"structure": structure, "target": target, "observability": obs,
-            "geom_structure": structure, "geom_target": target, "geom_observability": obs}
+    return {
+        "structure": structure,
+        "target": target,
+        "observability": obs,
+        "geom_structure": structure,
+        "geom_target": target,
+        "geom_observability": obs,
+    }
 
 
-def make_dataset(out: Path, worlds: int = 3, frames_per_traj: int = 4, width: int = 128, height: int = 72,
-                 grid: BevGrid = DEFAULT_GRID, seed: int = 0) -> Path:
+def make_dataset(
+    out: Path,
+    worlds: int = 3,
+    frames_per_traj: int = 4,
+    width: int = 128,
+    height: int = 72,
+    grid: BevGrid = DEFAULT_GRID,
+    seed: int = 0,
+) -> Path:
     """Write a dataset folder; splits by world: all but the last world train, the last is val and test."""
     out = Path(out)
     rng = np.random.default_rng(seed)
@@ -103,8 +130,9 @@ def make_dataset(out: Path, worlds: int = 3, frames_per_traj: int = 4, width: in
     entries, files = [], []
     for wname in names:
         (out / wname).mkdir(parents=True, exist_ok=True)
-        cyl_w = np.column_stack([rng.uniform(1, 11, 6), rng.uniform(-5, 5, 6), rng.uniform(0.2, 0.5, 6),
-                                 rng.uniform(1.0, 2.5, 6)])
+        cyl_w = np.column_stack(
+            [rng.uniform(1, 11, 6), rng.uniform(-5, 5, 6), rng.uniform(0.2, 0.5, 6), rng.uniform(1.0, 2.5, 6)]
+        )
         disc_w = np.column_stack([rng.uniform(1, 11, 8), rng.uniform(-5, 5, 8), rng.uniform(0.25, 0.5, 8)])
         for i in range(frames_per_traj):
             n, e, d = i * 1.2 - 1.0, rng.uniform(-0.5, 0.5), rng.uniform(1.6, 2.2)
@@ -122,13 +150,27 @@ def make_dataset(out: Path, worlds: int = 3, frames_per_traj: int = 4, width: in
             cv2.imwrite(str(out / f"{stem}_seg.png"), seg)
             np.savez_compressed(out / f"{stem}_labels.npz", **lbl)
             q = frames.quat_from_euler(0.0, -pitch, yaw)
-            entries.append({"world": wname, "traj": 0, "index": i, "stamp_ns": 1_000_000_000 * (i + 1),
-                            "rgb": f"{stem}.jpg", "depth": f"{stem}_depth.npy", "seg": f"{stem}_seg.png",
-                            "labels": f"{stem}_labels.npz",
-                            "pose": {"position": [n, e, d], "yaw": yaw, "orientation": list(q)}})
+            entries.append(
+                {
+                    "world": wname,
+                    "traj": 0,
+                    "index": i,
+                    "stamp_ns": 1_000_000_000 * (i + 1),
+                    "rgb": f"{stem}.jpg",
+                    "depth": f"{stem}_depth.npy",
+                    "seg": f"{stem}_seg.png",
+                    "labels": f"{stem}_labels.npz",
+                    "pose": {"position": [n, e, d], "yaw": yaw, "orientation": list(q)},
+                }
+            )
             files += [f"{stem}.jpg", f"{stem}_depth.npy", f"{stem}_seg.png", f"{stem}_labels.npz"]
-    man = {"version": 1, "grid": {k: getattr(grid, k) for k in grid.__dataclass_fields__}, "camera": cam,
-           "splits": {"train": names[:-1], "val": names[-1:], "test": names[-1:]},
-           "frames": entries, "files": files}
+    man = {
+        "version": 1,
+        "grid": {k: getattr(grid, k) for k in grid.__dataclass_fields__},
+        "camera": cam,
+        "splits": {"train": names[:-1], "val": names[-1:], "test": names[-1:]},
+        "frames": entries,
+        "files": files,
+    }
     (out / "manifest.json").write_text(json.dumps(man, indent=1))
     return out

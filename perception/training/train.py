@@ -24,8 +24,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from bus.bev_grid import DEFAULT_GRID, BevGrid
 from perception.training import dataset as ds
 from perception.training import losses as L
-from perception.training import metrics
-from perception.training import settings
+from perception.training import metrics, settings
 from perception.training.model import FIELDS, AquaBevNet, ModelConfig
 
 Batch = dict[str, torch.Tensor]
@@ -33,16 +32,27 @@ Batch = dict[str, torch.Tensor]
 
 def model_config(cfg: settings.TrainConfig, in_channels: int = 3) -> ModelConfig:
     m = cfg.model
-    return ModelConfig(input_w=m.input_w, input_h=m.input_h, in_channels=in_channels, width=m.width,
-                       encoder=list(m.encoder), heads=m.heads, causal_layers=m.causal_layers,
-                       causal_kernel=m.causal_kernel)
+    return ModelConfig(
+        input_w=m.input_w,
+        input_h=m.input_h,
+        in_channels=in_channels,
+        width=m.width,
+        encoder=list(m.encoder),
+        heads=m.heads,
+        causal_layers=m.causal_layers,
+        causal_kernel=m.causal_kernel,
+    )
 
 
 def make_batch(fr: ds.Frames, idx: np.ndarray, flip: np.ndarray | None = None) -> Batch:
     b: Batch = {
-        "rgb": fr.rgb[idx], "depth": fr.depth[idx], "first_hit": fr.first_hit[idx], "ray_valid": fr.ray_valid[idx],
+        "rgb": fr.rgb[idx],
+        "depth": fr.depth[idx],
+        "first_hit": fr.first_hit[idx],
+        "ray_valid": fr.ray_valid[idx],
         "target_dist": fr.target_dist[idx],
-        **{f"bev_{k}": v[idx] for k, v in fr.labels.items()}, **{f"pol_{k}": v[idx] for k, v in fr.polar.items()},
+        **{f"bev_{k}": v[idx] for k, v in fr.labels.items()},
+        **{f"pol_{k}": v[idx] for k, v in fr.polar.items()},
     }
     if flip is not None and flip.any():
         f = torch.from_numpy(flip)
@@ -57,8 +67,12 @@ def make_batch(fr: ds.Frames, idx: np.ndarray, flip: np.ndarray | None = None) -
     return b
 
 
-def task_loss(out: dict[str, torch.Tensor], b: Batch, weights: dict[str, float], pos: dict[str, float]) -> dict[str, torch.Tensor]:
-    fan = torch.ones_like(b["bev_observability"])  # observability is supervised everywhere (0 outside the fan)
+def task_loss(
+    out: dict[str, torch.Tensor], b: Batch, weights: dict[str, float], pos: dict[str, float]
+) -> dict[str, torch.Tensor]:
+    fan = torch.ones_like(
+        b["bev_observability"]
+    )  # observability is supervised everywhere (0 outside the fan)
     parts = {}
     for i, k in enumerate(FIELDS):
         if weights.get(k, 0.0) <= 0:
@@ -71,25 +85,44 @@ def task_loss(out: dict[str, torch.Tensor], b: Batch, weights: dict[str, float],
 class Objective:
     """Computes one stage's loss terms for a batch."""
 
-    def __init__(self, stage: str, cfg: settings.TrainConfig, grid: Any, frozen: AquaBevNet | None = None,
-                 teacher: AquaBevNet | None = None):
+    def __init__(
+        self,
+        stage: str,
+        cfg: settings.TrainConfig,
+        grid: Any,
+        frozen: AquaBevNet | None = None,
+        teacher: AquaBevNet | None = None,
+    ):
         self.stage, self.cfg, self.grid, self.frozen, self.teacher = stage, cfg, grid, frozen, teacher
         t = cfg.task
-        self.pos = {"structure": t.pos_weight_structure, "target": t.pos_weight_target,
-                    "occupancy": t.pos_weight_occupancy}
+        self.pos = {
+            "structure": t.pos_weight_structure,
+            "target": t.pos_weight_target,
+            "occupancy": t.pos_weight_occupancy,
+        }
         if stage == "base":
             self.task_w = {"occupancy": 1.0}
         elif stage == "teacher":
-            self.task_w = {"occupancy": 1.0, "structure": t.structure, "target": t.target,
-                           "observability": t.observability}
+            self.task_w = {
+                "occupancy": 1.0,
+                "structure": t.structure,
+                "target": t.target,
+                "observability": t.observability,
+            }
         else:
-            self.task_w = {"occupancy": t.occupancy, "structure": t.structure, "target": t.target,
-                           "observability": t.observability}
+            self.task_w = {
+                "occupancy": t.occupancy,
+                "structure": t.structure,
+                "target": t.target,
+                "observability": t.observability,
+            }
         self.r_centres = torch.from_numpy(grid.range_centers_m.astype(np.float32))
         self.dtheta = math.radians(grid.hfov_deg) / grid.n_azimuth
 
     def inputs(self, b: Batch) -> torch.Tensor:
-        return ds.teacher_input(b["rgb"], b["depth"]) if self.stage == "teacher" else ds.student_input(b["rgb"])
+        return (
+            ds.teacher_input(b["rgb"], b["depth"]) if self.stage == "teacher" else ds.student_input(b["rgb"])
+        )
 
     def __call__(self, net: AquaBevNet, b: Batch) -> tuple[torch.Tensor, dict[str, float]]:
         w = self.cfg.weights
@@ -106,16 +139,23 @@ class Objective:
             pol = torch.sigmoid(out["polar"])
             obs_p = b["pol_observability"]
             if w.rad > 0:
-                parts["rad"] = w.rad * L.radial(pol[:, 1] * obs_p, b["pol_structure"] * obs_p, self.grid.dr_m,
-                                                b["ray_valid"])
+                parts["rad"] = w.rad * L.radial(
+                    pol[:, 1] * obs_p, b["pol_structure"] * obs_p, self.grid.dr_m, b["ray_valid"]
+                )
             if w.sfp > 0:
                 p_t = torch.sigmoid(out["bev"][:, 2])
-                parts["sfp"] = w.sfp * L.spatial_fp(p_t, b["bev_target"], b["target_dist"],
-                                                    w.sfp_d_max_m / self.grid.cell_m, self.grid.cell_m,
-                                                    b["bev_observability"])
+                parts["sfp"] = w.sfp * L.spatial_fp(
+                    p_t,
+                    b["bev_target"],
+                    b["target_dist"],
+                    w.sfp_d_max_m / self.grid.cell_m,
+                    self.grid.cell_m,
+                    b["bev_observability"],
+                )
             if w.tgt > 0:
-                parts["tgt"] = w.tgt * L.target_transport(pol[:, 2], b["pol_target"], self.grid.dr_m, self.dtheta,
-                                                          w.tgt_ref_range_m, obs_p)
+                parts["tgt"] = w.tgt * L.target_transport(
+                    pol[:, 2], b["pol_target"], self.grid.dr_m, self.dtheta, w.tgt_ref_range_m, obs_p
+                )
             if w.distill > 0 and self.teacher is not None:
                 with torch.no_grad():
                     z_t = self.teacher(ds.teacher_input(b["rgb"], b["depth"]))["polar"][:, 1]
@@ -125,7 +165,9 @@ class Objective:
 
 
 @torch.no_grad()
-def predict(net: AquaBevNet, fr: ds.Frames, teacher_inputs: bool = False, bs: int = 32) -> dict[str, np.ndarray]:
+def predict(
+    net: AquaBevNet, fr: ds.Frames, teacher_inputs: bool = False, bs: int = 32
+) -> dict[str, np.ndarray]:
     """Probabilities per BEV field for every frame of a split: field → (N, rows, cols)."""
     net.eval()
     outs: list[torch.Tensor] = []
@@ -145,15 +187,26 @@ def quick_val(net: AquaBevNet, fr: ds.Frames | None, teacher_inputs: bool) -> di
     return {f"val_{k}_iou": v for k, v in metrics.split_iou(probs, labels).items()}
 
 
-def run_stage(name: str, net: AquaBevNet, objective: Callable[[AquaBevNet, Batch], tuple[torch.Tensor, dict[str, float]]],
-              fr: ds.Frames, val: ds.Frames | None, cfg: settings.TrainConfig, epochs: int, out: Path,
-              log: Callable[[dict[str, Any]], None], seed: int) -> AquaBevNet:
+def run_stage(
+    name: str,
+    net: AquaBevNet,
+    objective: Callable[[AquaBevNet, Batch], tuple[torch.Tensor, dict[str, float]]],
+    fr: ds.Frames,
+    val: ds.Frames | None,
+    cfg: settings.TrainConfig,
+    epochs: int,
+    out: Path,
+    log: Callable[[dict[str, Any]], None],
+    seed: int,
+) -> AquaBevNet:
     ckpt_path = out / f"{name}.pt"
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay)
     bs = cfg.train.batch_size
     steps_per_epoch = max(1, math.ceil(len(fr) / bs))
     max_steps = cfg.train.max_steps or epochs * steps_per_epoch
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.train.lr, total_steps=max_steps, pct_start=0.15)
+    sched = torch.optim.lr_scheduler.OneCycleLR(
+        opt, max_lr=cfg.train.lr, total_steps=max_steps, pct_start=0.15
+    )
     start_epoch, step = 0, 0
     if ckpt_path.exists():
         ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
@@ -166,8 +219,13 @@ def run_stage(name: str, net: AquaBevNet, objective: Callable[[AquaBevNet, Batch
         start_epoch, step = ck["epoch"], ck["step"]
         print(f"[{name}] resuming at epoch {start_epoch}, step {step}", flush=True)
     rng = np.random.default_rng(seed + 1000 * start_epoch)
-    cols = [TextColumn(f"{name} epoch {{task.fields[epoch]}}"), BarColumn(), MofNCompleteColumn(),
-            TextColumn("loss {task.fields[loss]:.4f}"), TimeRemainingColumn()]
+    cols = [
+        TextColumn(f"{name} epoch {{task.fields[epoch]}}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("loss {task.fields[loss]:.4f}"),
+        TimeRemainingColumn(),
+    ]
     epoch = start_epoch
     with Progress(*cols, transient=False) as bar:
         for epoch in range(start_epoch, epochs):
@@ -193,15 +251,36 @@ def run_stage(name: str, net: AquaBevNet, objective: Callable[[AquaBevNet, Batch
                 log({"stage": name, "epoch": epoch, "step": step, "loss": float(loss), **parts})
                 bar.update(task, advance=1, loss=float(loss))
             metrics = quick_val(net, val, name == "teacher")
-            log({"stage": name, "epoch": epoch, "step": step, "epoch_loss": float(np.mean(losses)),
-                 "epoch_s": time.time() - t0, **metrics})
+            log(
+                {
+                    "stage": name,
+                    "epoch": epoch,
+                    "step": step,
+                    "epoch_loss": float(np.mean(losses)),
+                    "epoch_s": time.time() - t0,
+                    **metrics,
+                }
+            )
             print(f"[{name}] epoch {epoch} loss {np.mean(losses):.4f} {json.dumps(metrics)}", flush=True)
-            torch.save({"model": net.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
-                        "epoch": epoch + 1, "step": step, "done": False, "model_cfg": net.cfg.to_dict(),
-                        "stage": name, "grid": grid_dict(net.grid)}, ckpt_path)
+            torch.save(
+                {
+                    "model": net.state_dict(),
+                    "opt": opt.state_dict(),
+                    "sched": sched.state_dict(),
+                    "epoch": epoch + 1,
+                    "step": step,
+                    "done": False,
+                    "model_cfg": net.cfg.to_dict(),
+                    "stage": name,
+                    "grid": grid_dict(net.grid),
+                },
+                ckpt_path,
+            )
     ck = torch.load(ckpt_path, map_location="cpu", weights_only=False) if ckpt_path.exists() else {}
-    torch.save({**ck, "model": net.state_dict(), "done": True, "model_cfg": net.cfg.to_dict(), "stage": name},
-               ckpt_path)
+    torch.save(
+        {**ck, "model": net.state_dict(), "done": True, "model_cfg": net.cfg.to_dict(), "stage": name},
+        ckpt_path,
+    )
     return net
 
 
@@ -212,13 +291,21 @@ def grid_dict(grid: BevGrid) -> dict[str, Any]:
 def load_net(path: Path) -> AquaBevNet:
     """A network from a stage checkpoint or a final model.pt."""
     ck = torch.load(path, map_location="cpu", weights_only=False)
-    net = AquaBevNet(ModelConfig.from_dict(ck["model_cfg"]), BevGrid(**ck.get("grid", grid_dict(DEFAULT_GRID))))
+    net = AquaBevNet(
+        ModelConfig.from_dict(ck["model_cfg"]), BevGrid(**ck.get("grid", grid_dict(DEFAULT_GRID)))
+    )
     net.load_state_dict(ck["model"])
     return net.eval()
 
 
-def train(config: Path, data: Path, out: Path, seed: int = 0, base_from: Path | None = None,
-          teacher_from: Path | None = None) -> Path:
+def train(
+    config: Path,
+    data: Path,
+    out: Path,
+    seed: int = 0,
+    base_from: Path | None = None,
+    teacher_from: Path | None = None,
+) -> Path:
     cfg, cfg_digest = settings.load(config)
     torch.set_num_threads(max(1, cfg.train.threads))
     torch.manual_seed(seed)
@@ -229,7 +316,11 @@ def train(config: Path, data: Path, out: Path, seed: int = 0, base_from: Path | 
     man = ds.load_manifest(data)
     grid = ds.grid_of(man)
     fr = ds.load_split(data, "train", hw, lim, stride=cfg.train.frame_stride)
-    val = ds.load_split(data, "val", hw, lim, stride=max(cfg.train.frame_stride, 4)) if man["splits"].get("val") else None
+    val = (
+        ds.load_split(data, "val", hw, lim, stride=max(cfg.train.frame_stride, 4))
+        if man["splits"].get("val")
+        else None
+    )
     print(f"data: {len(fr)} train frames, {len(val) if val else 0} val frames from {data}", flush=True)
     logf = (out / "metrics.jsonl").open("a")
 
@@ -241,7 +332,9 @@ def train(config: Path, data: Path, out: Path, seed: int = 0, base_from: Path | 
         base = load_net(base_from)
     else:
         base = AquaBevNet(model_config(cfg), grid)
-        base = run_stage("base", base, Objective("base", cfg, grid), fr, val, cfg, cfg.train.base_epochs, out, log, seed)
+        base = run_stage(
+            "base", base, Objective("base", cfg, grid), fr, val, cfg, cfg.train.base_epochs, out, log, seed
+        )
     frozen = copy.deepcopy(base).eval()
     for p in frozen.parameters():
         p.requires_grad_(False)
@@ -251,18 +344,49 @@ def train(config: Path, data: Path, out: Path, seed: int = 0, base_from: Path | 
             teacher = load_net(teacher_from)
         else:
             teacher = AquaBevNet(model_config(cfg, in_channels=4), grid)
-            teacher = run_stage("teacher", teacher, Objective("teacher", cfg, grid), fr, val, cfg,
-                                cfg.train.teacher_epochs, out, log, seed + 1)
+            teacher = run_stage(
+                "teacher",
+                teacher,
+                Objective("teacher", cfg, grid),
+                fr,
+                val,
+                cfg,
+                cfg.train.teacher_epochs,
+                out,
+                log,
+                seed + 1,
+            )
         teacher.eval()
         for p in teacher.parameters():
             p.requires_grad_(False)
     nav = copy.deepcopy(base)
-    nav = run_stage("nav", nav, Objective("nav", cfg, grid, frozen, teacher), fr, val, cfg, cfg.train.nav_epochs,
-                    out, log, seed + 2)
+    nav = run_stage(
+        "nav",
+        nav,
+        Objective("nav", cfg, grid, frozen, teacher),
+        fr,
+        val,
+        cfg,
+        cfg.train.nav_epochs,
+        out,
+        log,
+        seed + 2,
+    )
     final = out / "model.pt"
-    torch.save({"model": nav.state_dict(), "model_cfg": nav.cfg.to_dict(), "grid": grid_dict(grid),
-                "config": settings.to_dict(cfg), "config_digest": cfg_digest, "data_digest": ds.digest(data),
-                "camera": man["camera"], "seed": seed, "arm": cfg.arm}, final)
+    torch.save(
+        {
+            "model": nav.state_dict(),
+            "model_cfg": nav.cfg.to_dict(),
+            "grid": grid_dict(grid),
+            "config": settings.to_dict(cfg),
+            "config_digest": cfg_digest,
+            "data_digest": ds.digest(data),
+            "camera": man["camera"],
+            "seed": seed,
+            "arm": cfg.arm,
+        },
+        final,
+    )
     logf.close()
     print(f"wrote {final}", flush=True)
     return final

@@ -1,4 +1,4 @@
-"""Fixtures of the perception tests: a tiny generated dataset, a tiny network config, a tiny exported model."""
+"""Fixtures of the perception tests: a tiny generated dataset, a tiny training config, a tiny ONNX model."""
 
 from __future__ import annotations
 
@@ -58,8 +58,15 @@ def tiny_onnx(tmp_path_factory: pytest.TempPathFactory) -> Path:
     net = AquaBevNet(ModelConfig(input_w=64, input_h=40, width=16, encoder=[8, 16], heads=2, causal_layers=1))
     d = tmp_path_factory.mktemp("onnx")
     ck = d / "tiny.pt"
-    torch.save({"model": net.state_dict(), "model_cfg": net.cfg.to_dict(), "arm": "tiny",
-                "camera": {"width": 128, "height": 72}}, ck)
+    torch.save(
+        {
+            "model": net.state_dict(),
+            "model_cfg": net.cfg.to_dict(),
+            "arm": "tiny",
+            "camera": {"width": 128, "height": 72},
+        },
+        ck,
+    )
     out = d / "tiny.onnx"
     export.export(ck, out)
     return out

@@ -13,7 +13,9 @@ from bus import bev_grid
 from perception.bev import BevCore, BevModel, FrameError, ModelError, decode_jpeg
 
 
-def jpeg_msg(img: np.ndarray, stamp_ns: int = 1_700_000_000_123_456_789, fmt: str = "jpeg") -> CompressedImage:
+def jpeg_msg(
+    img: np.ndarray, stamp_ns: int = 1_700_000_000_123_456_789, fmt: str = "jpeg"
+) -> CompressedImage:
     ok, buf = cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
     assert ok
     m = CompressedImage(frame_id="camera", format=fmt, data=buf.tobytes())
@@ -65,9 +67,11 @@ def test_bad_model_files_raise_model_errors(tmp_path: Path, tiny_onnx: Path) -> 
     import onnx
 
     m = onnx.load(str(tiny_onnx))
-    for key, value, match in [("aquabev.version", "7", "contract version"),
-                              ("aquabev.grid", '{"x_max_m": 5.0}', "differs from the bus grid"),
-                              ("aquabev.fields", '["occupancy"]', "lacks fields")]:
+    for key, value, match in [
+        ("aquabev.version", "7", "contract version"),
+        ("aquabev.grid", '{"x_max_m": 5.0}', "differs from the bus grid"),
+        ("aquabev.fields", '["occupancy"]', "lacks fields"),
+    ]:
         bad = onnx.ModelProto()
         bad.CopyFrom(m)
         for p in bad.metadata_props:

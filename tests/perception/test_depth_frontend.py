@@ -1,4 +1,4 @@
-"""The depth front end: true depth of a generated scene lands where the labels say, with the camera's pitch."""
+"""The depth front end: true depth of a generated scene lands where the labels say, pitch included."""
 
 from __future__ import annotations
 
@@ -31,7 +31,8 @@ def test_oracle_depth_reproduces_the_labels(synth_data: Path) -> None:
         out = fe.predict_frame(f, synth_data)
         lbl = E.read_labels(synth_data, f)
         obs_iou = ((out["observability"] > 0) & (lbl["observability"] > 0)).sum() / (
-            ((out["observability"] > 0) | (lbl["observability"] > 0)).sum())
+            ((out["observability"] > 0) | (lbl["observability"] > 0)).sum()
+        )
         assert obs_iou > 0.6
         for k in ("structure", "target"):
             pred = out[k] > 0

@@ -66,8 +66,17 @@ def test_world_map_of_a_perfect_predictor_is_perfect(synth_data: Path) -> None:
 
 
 def test_eval_cli_json_and_report(synth_data: Path, tmp_path: Path) -> None:
-    r = run_cli("eval", "depth:oracle", "--data", str(synth_data), "--json", "--bootstrap", "50",
-                "--report", str(tmp_path / "rep"))
+    r = run_cli(
+        "eval",
+        "depth:oracle",
+        "--data",
+        str(synth_data),
+        "--json",
+        "--bootstrap",
+        "50",
+        "--report",
+        str(tmp_path / "rep"),
+    )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["frames"] == 4 and out["model"] == "depth:oracle"
@@ -84,7 +93,11 @@ def test_ablation_writes_table_and_figure(synth_data: Path, tiny_onnx: Path, tmp
         (runs / arm / "model.onnx").write_bytes(tiny_onnx.read_bytes())
     md = E.ablation(runs, synth_data, tmp_path / "rep", ["depth:oracle"], bootstrap_n=20, threads=1)
     lines = [ln for ln in md.splitlines() if ln.startswith("| AquaBEV") or ln.startswith("| depth")]
-    assert [ln.split("|")[1].strip() for ln in lines[:3]] == ["AquaBEV (base)", "AquaBEV-Nav (full)", "depth:oracle"]
+    assert [ln.split("|")[1].strip() for ln in lines[:3]] == [
+        "AquaBEV (base)",
+        "AquaBEV-Nav (full)",
+        "depth:oracle",
+    ]
     import cv2
 
     img = cv2.imread(str(tmp_path / "rep" / "ablation_bev.png"))

@@ -42,8 +42,14 @@ class Listener:
 
 
 def start(endpoint: str, model: Path) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, "-m", "perception", "--model", str(model)], cwd=REPO,
-                            env=child_env(endpoint), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "perception", "--model", str(model)],
+        cwd=REPO,
+        env=child_env(endpoint),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
 def stop(proc: subprocess.Popen[str]) -> str:
@@ -96,6 +102,7 @@ def test_service_turns_camera_frames_into_bev_grids(router: str, bus_client: Any
             with lis.lock:
                 c = lis.health[-1].counters if lis.health else {}
             return c.get("skipped_corrupt_jpeg", 0) >= 1 and c.get("skipped_wrong_size", 0) >= 1
+
         assert wait_for(counted, 15), lis.health[-1:] if lis.health else "no health"
         assert base + 5000 not in lis.stamps()
         assert proc.poll() is None
@@ -104,18 +111,25 @@ def test_service_turns_camera_frames_into_bev_grids(router: str, bus_client: Any
     assert "Traceback" not in out, out
 
 
-def test_missing_model_is_an_error_state_that_recovers(router: str, bus_client: Any, tiny_onnx: Path,
-                                                        tmp_path: Path) -> None:
+def test_missing_model_is_an_error_state_that_recovers(
+    router: str, bus_client: Any, tiny_onnx: Path, tmp_path: Path
+) -> None:
     model = tmp_path / "later.onnx"
     bus = bus_client()
     lis = Listener(bus)
     proc = start(router, model)
     try:
+
         def skipped() -> bool:
             with lis.lock:
                 h = lis.health[-1] if lis.health else None
-            return bool(h and h.state == "error" and h.counters.get("skipped_no_model", 0) >= 1
-                        and "no such model file" in h.last_error)
+            return bool(
+                h
+                and h.state == "error"
+                and h.counters.get("skipped_no_model", 0) >= 1
+                and "no such model file" in h.last_error
+            )
+
         assert send_until(bus, lambda i: frame(1000 + i), skipped, 30), lis.health[-1:]
         assert not lis.grids and proc.poll() is None
         shutil.copy(tiny_onnx, model)  # the retry (model_retry_s) picks it up

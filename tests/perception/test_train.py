@@ -28,8 +28,17 @@ def test_a_few_steps_reduce_the_loss(synth_data: Path, tiny_config: Path, tmp_pa
     batch = train.make_batch(fr, np.arange(len(fr)))
     opt = torch.optim.Adam(net.parameters(), lr=3e-3)
     first, parts = obj(net, batch)
-    assert {"task_structure", "task_target", "task_observability", "anchor", "rad", "sfp", "tgt", "distill",
-            "range_ce"} <= set(parts)
+    assert {
+        "task_structure",
+        "task_target",
+        "task_observability",
+        "anchor",
+        "rad",
+        "sfp",
+        "tgt",
+        "distill",
+        "range_ce",
+    } <= set(parts)
     losses = []
     for _ in range(20):
         loss, _ = obj(net, batch)
@@ -42,7 +51,9 @@ def test_a_few_steps_reduce_the_loss(synth_data: Path, tiny_config: Path, tmp_pa
 
 def test_cli_trains_resumes_and_logs(synth_data: Path, tiny_config: Path, tmp_path: Path) -> None:
     out = tmp_path / "run"
-    r = run_cli("train", str(tiny_config), "--data", str(synth_data), "--out", str(out), "--seed", "1", timeout=300)
+    r = run_cli(
+        "train", str(tiny_config), "--data", str(synth_data), "--out", str(out), "--seed", "1", timeout=300
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     for f in ("base.pt", "teacher.pt", "nav.pt", "model.pt", "metrics.jsonl"):
         assert (out / f).exists(), f
