@@ -259,11 +259,8 @@ def ablation(
     bootstrap_n: int = 2000,
     threads: int = 2,
 ) -> str:
-    """Evaluate RUNS/<arm>/model.onnx (else model.pt) for every arm there, then the baselines."""
-    arms = sorted(
-        (d for d in runs.iterdir() if d.is_dir()),
-        key=lambda d: ARM_ORDER.index(d.name) if d.name in ARM_ORDER else 99,
-    )
+    """Evaluate RUNS/<arm>/model.onnx (else model.pt) for each arm of ARM_ORDER there, then the baselines."""
+    arms = [runs / a for a in ARM_ORDER if (runs / a).is_dir()]
     specs: list[tuple[str, str]] = []
     for d in arms:
         m = d / "model.onnx" if (d / "model.onnx").exists() else d / "model.pt"
