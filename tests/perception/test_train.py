@@ -45,8 +45,8 @@ def test_a_few_steps_reduce_the_loss(synth_data: Path, tiny_config: Path, tmp_pa
         opt.zero_grad()
         loss.backward()
         opt.step()
-        losses.append(float(loss))
-    assert np.mean(losses[-3:]) < 0.75 * float(first), losses
+        losses.append(float(loss.detach()))
+    assert np.mean(losses[-3:]) < 0.75 * float(first.detach()), losses
 
 
 def test_cli_trains_resumes_and_logs(synth_data: Path, tiny_config: Path, tmp_path: Path) -> None:
