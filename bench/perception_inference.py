@@ -36,8 +36,12 @@ def timeit(fn: Callable[[], object], n: int, warm: int = 10) -> dict[str, float]
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", type=Path, default=REPO / "perception/models/aquabev_nav.onnx")
-    ap.add_argument("--checkpoint", type=Path, default=REPO / "perception/models/aquabev_nav.pt",
-                    help="the same network's PyTorch checkpoint (for the eager timing)")
+    ap.add_argument(
+        "--checkpoint",
+        type=Path,
+        default=REPO / "perception/models/aquabev_nav.pt",
+        help="the same network's PyTorch checkpoint (for the eager timing)",
+    )
     ap.add_argument("--depth-model", type=Path, default=REPO / "perception/models/depth_net.onnx")
     ap.add_argument("--image", type=Path, help="a JPEG frame (default: a random image of the model's size)")
     ap.add_argument("--threads", type=int, default=2)
@@ -56,7 +60,11 @@ def main() -> int:
         img = decode_jpeg(args.image.read_bytes())
     else:
         img = np.random.default_rng(0).integers(0, 256, (h, w, 3), dtype=np.uint8)
-    res: dict[str, object] = {"threads": args.threads, "input": [w, h], "net_input": list(model.info.net_hw[::-1])}
+    res: dict[str, object] = {
+        "threads": args.threads,
+        "input": [w, h],
+        "net_input": list(model.info.net_hw[::-1]),
+    }
     res["onnxruntime"] = timeit(lambda: model.logits(img), args.frames)
     if args.checkpoint.exists():
         import torch
@@ -77,8 +85,14 @@ def main() -> int:
         runner = DepthNetRunner(args.depth_model, threads=args.threads)
         res["depth_net_onnxruntime"] = timeit(lambda: runner(img), args.frames)
         fe = DepthFrontEnd(args.depth_model, threads=args.threads)
-        cam = {"width": w, "height": h, "fx": w / 2 / np.tan(np.radians(40)), "fy": w / 2 / np.tan(np.radians(40)),
-               "cx": w / 2, "cy": h / 2}
+        cam = {
+            "width": w,
+            "height": h,
+            "fx": w / 2 / np.tan(np.radians(40)),
+            "fy": w / 2 / np.tan(np.radians(40)),
+            "cx": w / 2,
+            "cy": h / 2,
+        }
         seg = np.ones((h, w), np.uint8)
 
         def front_end() -> object:

@@ -247,9 +247,9 @@ def run_stage(
                 opt.step()
                 sched.step()
                 step += 1
-                losses.append(float(loss))
-                log({"stage": name, "epoch": epoch, "step": step, "loss": float(loss), **parts})
-                bar.update(task, advance=1, loss=float(loss))
+                losses.append(float(loss.detach()))
+                log({"stage": name, "epoch": epoch, "step": step, "loss": losses[-1], **parts})
+                bar.update(task, advance=1, loss=losses[-1])
             metrics = quick_val(net, val, name == "teacher")
             log(
                 {

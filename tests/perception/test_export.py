@@ -59,3 +59,19 @@ def test_export_cli_refuses_bad_checkpoints(tmp_path: Path) -> None:
     assert r.returncode == 2 and "junk.pt" in r.stderr and "Traceback" not in r.stderr
     r = run_cli("export", str(tmp_path / "missing.pt"), str(tmp_path / "o.onnx"))
     assert r.returncode == 2 and "no such checkpoint" in r.stderr
+
+
+def test_commands_say_to_install_the_train_extra_without_torch(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO, child_env
+
+    code = (
+        "import sys; sys.modules['torch'] = None; from aquabev.cli import main; "
+        f"sys.exit(main(['export', '{tmp_path / 'a.pt'}', '{tmp_path / 'a.onnx'}']))"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, env=child_env(), capture_output=True, text=True, timeout=60
+    )
+    assert r.returncode == 2 and "install the train extra" in r.stderr and "Traceback" not in r.stderr
