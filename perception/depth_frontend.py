@@ -104,17 +104,22 @@ class DepthFrontEnd:
     def predict_frame(self, frame: dict[str, Any], root: Path) -> dict[str, np.ndarray]:
         """The evaluation hook: one manifest frame → fields (the seg always from the simulator)."""
         cam = _manifest_camera(Path(root))
-        seg = cv2.imread(str(Path(root) / frame["seg"]), cv2.IMREAD_UNCHANGED)
+        seg = _imread(Path(root) / frame["seg"], cv2.IMREAD_UNCHANGED)
         if self.net is None:
             depth = np.load(Path(root) / frame["depth"])[:: self.stride, :: self.stride]
             seg = seg[:: self.stride, :: self.stride]
         else:
-            rgb = cv2.cvtColor(
-                cv2.imread(str(Path(root) / frame["rgb"]), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB
-            )
+            rgb = cv2.cvtColor(_imread(Path(root) / frame["rgb"], cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
             depth = self.net(rgb)
             seg = cv2.resize(seg, (depth.shape[1], depth.shape[0]), interpolation=cv2.INTER_NEAREST)
         return self.fields(depth, seg, cam, frame["pose"]["orientation"])
+
+
+def _imread(path: Path, flags: int) -> np.ndarray:
+    img = cv2.imread(str(path), flags)
+    if img is None:
+        raise ValueError(f"{path}: not a readable image")
+    return img
 
 
 class DepthNetRunner:
