@@ -2,8 +2,9 @@
 the camera's attitude → height filter → rasterised into the same BEV fields as the network predicts.
 
 Targets come from the simulator's segmentation (class 3), as the paper's closed-loop protocol does.
-Structure: points standing above the floor, where the floor is estimated per frame as a high percentile
-of the points' height (our reading; the front end knows no seabed map), and not targets. Observability:
+Structure: points standing above the floor, where the floor is a high percentile of the heights of the
+points at about the same horizontal range (our reading: the front end knows no seabed map and the seabed
+undulates), and not targets. Observability:
 on each ray, the cells from the nearest to the farthest depth return. Depth comes from the simulator
 (the oracle) or from our monocular depth network (ONNX, exported by perception/training/depth_net.py),
 run here with onnxruntime: no torch.
@@ -25,6 +26,8 @@ from bus.bev_grid import DEFAULT_GRID, BevGrid
 
 SEG_TARGET = 3
 SEG_WATER = 0
+FLOOR_RING_M = 0.4  # the floor is estimated per ring of horizontal range this wide
+FLOOR_MIN_POINTS = 30
 
 
 @cache
@@ -79,7 +82,7 @@ class DepthFrontEnd:
         if pts.shape[1] == 0:
             out["occupancy"] = out["structure"].copy()
             return out
-        floor = np.percentile(pts[2], self.floor_percentile)
+        floor = self.floor_height(pts)
         standing = (pts[2] < floor - self.floor_clearance_m) & (pts[2] > -self.max_above_m) & ~is_target
         row, col, inside = g.cell_of(pts[0], pts[1])
         fan = g.in_fov()
@@ -100,6 +103,22 @@ class DepthFrontEnd:
             out[name] *= fan
         out["occupancy"] = np.maximum(out["structure"], out["target"])
         return out
+
+    def floor_height(self, pts: np.ndarray) -> np.ndarray:
+        """The floor's height under each point: a high percentile of the heights of the points at about the
+        same horizontal range (the seabed undulates); the frame's percentile where a ring has few points."""
+        r = np.hypot(pts[0], pts[1])
+        ring = np.floor(r / FLOOR_RING_M).astype(int)
+        glob = np.percentile(pts[2], self.floor_percentile)
+        floor = np.full(ring.max() + 1, glob)
+        order = np.argsort(ring)
+        rs, zs = ring[order], pts[2][order]
+        starts = np.searchsorted(rs, np.arange(ring.max() + 2))
+        for i in range(ring.max() + 1):
+            a, b = starts[i], starts[i + 1]
+            if b - a >= FLOOR_MIN_POINTS:
+                floor[i] = np.percentile(zs[a:b], self.floor_percentile)
+        return floor[ring]
 
     def predict_frame(self, frame: dict[str, Any], root: Path) -> dict[str, np.ndarray]:
         """The evaluation hook: one manifest frame → fields (the seg always from the simulator)."""
