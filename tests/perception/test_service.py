@@ -1,8 +1,13 @@
-"""`python -m perception` end to end over Zenoh: a real router, the service as its own process, frames in,
-grids out; bad frames are counted skips and a missing model recovers when the file appears."""
+"""`python -m perception` end to end over Zenoh: a real router, the service as its own process, the shipped
+model on a recorded frame in, grids out (compared with a committed reference); bad frames are counted
+skips and a missing model recovers when the file appears.
+
+References change only by an explicit run: AQUABEV_UPDATE_REFS=1 pytest tests/perception/test_service.py
+"""
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -12,14 +17,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pytest
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 
 from bus import bev_grid
 from tests.conftest import REPO, child_env, wait_for
 from tests.perception.test_bev import jpeg_msg
 
-pytest.importorskip("torch")  # the tiny model is exported on the fly
+DATA = REPO / "tests/data/perception"
+FRAME = DATA / "E-2_000154.jpg"  # a test-world frame of aquabev-v1 (never trained on)
+REFERENCE = DATA / "E-2_000154_reference.npz"  # the shipped model's fields on it
+SHIPPED = REPO / "perception/models/aquabev_nav.onnx"
 
 
 class Listener:
@@ -75,20 +82,30 @@ def send_until(bus: Any, msg_for: Any, done: Any, timeout_s: float = 60.0) -> bo
 
 
 def frame(stamp_ns: int) -> CompressedImage:
-    rng = np.random.default_rng(stamp_ns % 1000)
-    return jpeg_msg(rng.integers(0, 256, (72, 128, 3), dtype=np.uint8), stamp_ns)
+    m = CompressedImage(frame_id="camera", format="jpeg", data=FRAME.read_bytes())
+    m.timestamp.FromNanoseconds(stamp_ns)
+    return m
 
 
-def test_service_turns_camera_frames_into_bev_grids(router: str, bus_client: Any, tiny_onnx: Path) -> None:
+def test_service_turns_a_recorded_frame_into_the_reference_grid(router: str, bus_client: Any) -> None:
     bus = bus_client()
     lis = Listener(bus)
-    proc = start(router, tiny_onnx)
+    proc = start(router, SHIPPED)
     try:
         base = 1_800_000_000_000_000_000
         assert send_until(bus, lambda i: frame(base + i), lambda: lis.grids), "no perception/bev came back"
         assert lis.stamps() <= {base + i for i in range(1000)}  # stamped with the image's own time
         fields = bev_grid.from_foxglove(lis.grids[0])
         assert set(fields) == set(bev_grid.FIELDS)
+        if os.environ.get("AQUABEV_UPDATE_REFS"):
+            np.savez_compressed(REFERENCE, **fields)
+        ref = np.load(REFERENCE)
+        for k in bev_grid.FIELDS:
+            np.testing.assert_allclose(fields[k], ref[k], atol=1e-4, err_msg=k)
+        lbl = np.load(DATA / "E-2_000154_labels.npz")
+        obs = lbl["observability"] > 0
+        seen = (fields["observability"] > 0.5) == obs
+        assert seen.mean() > 0.8  # the real model, not noise: it knows what the camera saw
         assert wait_for(lambda: lis.latency, 10) and lis.latency[0].latency_ms > 0
         # bad frames: counted skips; the service keeps serving
         bus.publish("camera/image", CompressedImage(format="jpeg", data=b"\xff\xd8 not a jpeg"))
@@ -111,9 +128,7 @@ def test_service_turns_camera_frames_into_bev_grids(router: str, bus_client: Any
     assert "Traceback" not in out, out
 
 
-def test_missing_model_is_an_error_state_that_recovers(
-    router: str, bus_client: Any, tiny_onnx: Path, tmp_path: Path
-) -> None:
+def test_missing_model_is_an_error_state_that_recovers(router: str, bus_client: Any, tmp_path: Path) -> None:
     model = tmp_path / "later.onnx"
     bus = bus_client()
     lis = Listener(bus)
@@ -132,7 +147,7 @@ def test_missing_model_is_an_error_state_that_recovers(
 
         assert send_until(bus, lambda i: frame(1000 + i), skipped, 30), lis.health[-1:]
         assert not lis.grids and proc.poll() is None
-        shutil.copy(tiny_onnx, model)  # the retry (model_retry_s) picks it up
+        shutil.copy(SHIPPED, model)  # the retry (model_retry_s) picks it up
         assert send_until(bus, lambda i: frame(2000 + i), lambda: lis.grids, 60)
     finally:
         out = stop(proc)
