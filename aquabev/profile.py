@@ -15,7 +15,11 @@ from typing import Any, Literal
 import msgspec
 
 from bus.config import BusConfig, check_endpoint
+from mission.config import MissionConfig
 from perception.config import PerceptionConfig
+from sim_shim.config import SimConfig
+from sonar_driver.config import SonarConfig
+from vehicle.config import VehicleConfig
 
 REPO_CONFIG = Path(__file__).resolve().parents[1] / "config"
 ENV_PROFILE = "AQUABEV_PROFILE"
@@ -36,6 +40,7 @@ class ProcessEntry(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     backoff_max_s: float = 10.0
     enabled: bool = True
     env: dict[str, str] = {}
+    user: str = ""  # bus identity under [bus.auth]; default: the process name
 
 
 class LauncherConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -59,7 +64,11 @@ class Profile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     launcher: LauncherConfig = msgspec.field(default_factory=LauncherConfig)
     recorder: RecorderConfig = msgspec.field(default_factory=RecorderConfig)
     processes: list[ProcessEntry] = []
+    sim: SimConfig | None = None
     # Component tables are added here as components land; each owns its struct in <component>/config.py.
+    vehicle: VehicleConfig | None = None
+    mission: MissionConfig | None = None
+    sonar: SonarConfig | None = None
     perception: PerceptionConfig | None = None
 
     def process(self, name: str) -> ProcessEntry | None:
@@ -150,5 +159,29 @@ def load(name_or_path: str | os.PathLike[str] | None = None) -> Profile:
     return prof
 
 
-def to_dict(prof: Profile) -> dict[str, Any]:
+def to_dict(prof: Any) -> dict[str, Any]:
     return msgspec.to_builtins(prof)
+
+
+def merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """Deep-merge `over` into a copy of `base` (tables merge, everything else replaces)."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def derive(name_or_path: str, overrides: dict[str, Any], out_path: Path) -> Profile:
+    """Write a profile derived from another with overrides (validated) to out_path and load it."""
+    import tomli_w
+
+    src = resolve(name_or_path)
+    try:
+        data = tomllib.loads(src.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise ProfileError(f"{src}: {e}") from None
+    data = merge(data, overrides)
+    data["name"] = data.get("name") or src.stem
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    out_path.write_text(tomli_w.dumps(data))
+    return load(out_path)

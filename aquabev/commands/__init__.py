@@ -5,6 +5,9 @@ COMMAND_MODULES: list[str] = [
     "stack",  # up, down
     "operator",  # status, start, abort, pause, resume
     "recording",  # record, recover, replay
+    "view",  # the live view (Foxglove)
     "sim",  # sim <subcommand>: emulators, worlds, datasets
+    "vehicle",  # vehicle inspect
+    "sonar",  # sonar inspect, sonar to-mcap
     "perception",  # train, eval, export
 ]
