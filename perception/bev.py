@@ -69,9 +69,7 @@ class BevModel:
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads
         opts.inter_op_num_threads = 1
-        opts.add_session_config_entry(
-            "session.intra_op.allow_spinning", "0"
-        )  # no busy-waiting between frames
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")  # no busy-waiting between frames
         opts.add_session_config_entry("session.inter_op.allow_spinning", "0")
         try:
             self.session = ort.InferenceSession(str(self.path), opts, providers=["CPUExecutionProvider"])
@@ -87,23 +85,15 @@ class BevModel:
         except TypeError as e:
             raise ModelError(f"{self.path}: metadata aquabev.grid: {e}") from None
         if mgrid != grid:
-            raise ModelError(
-                f"{self.path}: model grid {mgrid} differs from the bus grid {grid} (bus/bev_grid.py)"
-            )
+            raise ModelError(f"{self.path}: model grid {mgrid} differs from the bus grid {grid} (bus/bev_grid.py)")
         fields = _meta(props, "aquabev.fields", self.path)
         missing = [f for f in BUS_FIELDS if f not in fields]
         if missing:
             raise ModelError(f"{self.path}: model lacks fields {missing}")
         inp, net = _meta(props, "aquabev.input", self.path), _meta(props, "aquabev.net_input", self.path)
         ins = self.session.get_inputs()
-        if (
-            len(ins) != 1
-            or ins[0].type != "tensor(uint8)"
-            or list(ins[0].shape) != [inp["height"], inp["width"], 3]
-        ):
-            raise ModelError(
-                f"{self.path}: input {[(i.name, i.type, i.shape) for i in ins]} is not uint8 (H, W, 3)"
-            )
+        if len(ins) != 1 or ins[0].type != "tensor(uint8)" or list(ins[0].shape) != [inp["height"], inp["width"], 3]:
+            raise ModelError(f"{self.path}: input {[(i.name, i.type, i.shape) for i in ins]} is not uint8 (H, W, 3)")
         outs = [o.name for o in self.session.get_outputs()]
         if any(f not in outs for f in fields):
             raise ModelError(f"{self.path}: outputs {outs} do not match metadata fields {fields}")

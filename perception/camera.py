@@ -88,9 +88,7 @@ class CameraService(Service):
         if not cap.isOpened():
             cap.release()
             if self.state != "error":
-                self.log(
-                    "error", f"camera source {self.source!r} does not open; retrying every {REOPEN_S:g} s"
-                )
+                self.log("error", f"camera source {self.source!r} does not open; retrying every {REOPEN_S:g} s")
             self.state = "error"
             self.count("open_failures")
             return
@@ -158,9 +156,7 @@ class CameraService(Service):
         self.release()
 
 
-def main(
-    bus: Bus | None = None, clock: Clock | None = None, config: Any = None, argv: list[str] | None = None
-) -> int:
+def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None, argv: list[str] | None = None) -> int:
     import argparse
     import sys
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 import msgspec
 
@@ -36,11 +37,15 @@ class CameraConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 
 
 class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    # What produces perception/bev: "aquabev-nav" (model), "aquabev" (base_model: the base arm),
+    # "depth" (the learned-depth front end on depth_model; no targets live: the bus carries no
+    # segmentation), "oracle" (needs the simulator's true depth and segmentation: not on the bus, refused).
+    frontend: Literal["aquabev-nav", "aquabev", "depth", "oracle"] = "aquabev-nav"
     model: str = "perception/models/aquabev_nav.onnx"  # relative paths are relative to the repository
+    base_model: str = "perception/models/aquabev_base.onnx"
+    depth_model: str = "perception/models/depth_net.onnx"
     threads: int = 2  # onnxruntime intra-op threads
-    model_retry_s: float = (
-        5.0  # a missing or invalid model is retried this often; frames are skipped meanwhile
-    )
+    model_retry_s: float = 5.0  # a missing or invalid model is retried this often; frames are skipped meanwhile
     camera: CameraConfig = msgspec.field(default_factory=CameraConfig)
 
     def __post_init__(self) -> None:
@@ -48,5 +53,7 @@ class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True)
             raise ValueError("threads: must be at least 1")
 
     def model_path(self) -> Path:
-        p = Path(self.model)
+        """The file the configured front end loads."""
+        name = {"aquabev": self.base_model, "depth": self.depth_model}.get(self.frontend, self.model)
+        p = Path(name)
         return p if p.is_absolute() else REPO / p

@@ -134,6 +134,37 @@ class DepthFrontEnd:
         return self.fields(depth, seg, cam, frame["pose"]["orientation"])
 
 
+def camera_of(calibration: Any) -> dict[str, float]:
+    """foxglove.CameraCalibration → the intrinsics dict `DepthFrontEnd.fields` takes."""
+    k = list(calibration.K)
+    if len(k) != 9 or calibration.width <= 0 or calibration.height <= 0:
+        raise ValueError("camera/calibration without K (3x3) or size")
+    return {"width": calibration.width, "height": calibration.height, "fx": k[0], "fy": k[4], "cx": k[2], "cy": k[5]}
+
+
+class DepthBevCore:
+    """The live learned-depth front end: JPEG + intrinsics + attitude → foxglove.Grid (no targets: the bus
+    carries no segmentation). Pure: everything comes in the messages."""
+
+    def __init__(self, front: DepthFrontEnd):
+        if front.net is None:
+            raise ValueError("the live depth front end needs a depth network")
+        self.front = front
+
+    def process(self, image: Any, calibration: Any, orientation: Any) -> Any:
+        from bus import bev_grid
+        from perception.bev import FrameError, decode_jpeg, stamp_of
+
+        rgb = decode_jpeg(bytes(image.data))
+        cam = camera_of(calibration)
+        if rgb.shape[:2] != (cam["height"], cam["width"]):
+            raise FrameError(
+                "wrong_size", f"frame {rgb.shape[1]}x{rgb.shape[0]}, calibration is {cam['width']}x{cam['height']}"
+            )
+        fields = self.front.fields(self.front.net(rgb), None, cam, orientation)  # type: ignore[misc]
+        return bev_grid.to_foxglove({k: fields[k] for k in bev_grid.FIELDS}, stamp_of(image), self.front.grid)
+
+
 def _imread(path: Path, flags: int) -> np.ndarray:
     img = cv2.imread(str(path), flags)
     if img is None:

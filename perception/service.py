@@ -4,11 +4,14 @@ BEV core and publishes `perception/bev` (stamped with the image's time) and `per
 A bad frame (corrupt JPEG, wrong size or format) is a counted skip (`skipped_<reason>` in health); a
 missing or invalid model puts the service in state `error`, skips frames (`skipped_no_model`) and retries
 the model every `model_retry_s`, so dropping a good model in place recovers it without a restart.
+`[perception].frontend` picks what runs: the AquaBEV-Nav model, the base AquaBEV arm, or the learned-depth
+front end (which also follows `camera/calibration` and the attitude on `nav/pose`).
 """
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from typing import Any
 
 from bus import messages
@@ -17,6 +20,7 @@ from bus.service import Service
 from bus.session import Bus
 from perception.bev import BevCore, BevModel, FrameError, ModelError, stamp_of
 from perception.config import PerceptionConfig
+from perception.depth_frontend import DepthBevCore, DepthFrontEnd
 
 NAME = "perception"
 
@@ -32,20 +36,43 @@ class PerceptionService(Service):
         super().__init__(NAME, bus, clock, config)
         self.cfg: PerceptionConfig = getattr(self.profile, "perception", None) or PerceptionConfig()
         self.model_path = model_path or str(self.cfg.model_path())
-        self.core: BevCore | None = None
+        self.core: BevCore | DepthBevCore | None = None
         self._warned: set[str] = set()
+        self.calibration: Any = None
+        self.orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
         self.load_model()
         self.every(self.cfg.model_retry_s, self._retry_model, wall=True)
         self.subscribe("camera/image", self.on_image, latest_only=True)
+        if self.cfg.frontend == "depth":
+            self.subscribe("camera/calibration", self._on_calibration)
+            self.subscribe("nav/pose", self._on_pose, latest_only=True)
+
+    def _on_calibration(self, msg: Any) -> None:
+        self.calibration = msg
+
+    def _on_pose(self, msg: Any) -> None:
+        self.orientation = tuple(msg.orientation)
 
     def load_model(self) -> None:
+        if self.cfg.frontend == "oracle":
+            self._model_error(
+                "frontend 'oracle' needs the simulator's true depth and segmentation, which are "
+                "not on the bus; use it offline: aquabev eval depth:oracle"
+            )
+            return
+        if self.cfg.frontend == "depth":
+            try:
+                self.core = DepthBevCore(DepthFrontEnd(Path(self.model_path), threads=self.cfg.threads))
+            except (OSError, ValueError) as e:
+                self._model_error(str(e))
+                return
+            self.state = "ok"
+            self.log("info", f"depth front end on {self.model_path} ({self.cfg.threads} threads)")
+            return
         try:
             model = BevModel(self.model_path, threads=self.cfg.threads)
         except ModelError as e:
-            if self.state != "error" or str(e) != self.last_error:
-                self.log("error", f"model not loaded: {e}")
-            self.last_error = str(e)
-            self.state = "error"
+            self._model_error(str(e))
             return
         self.core = BevCore(model)
         self.state = "ok"
@@ -55,6 +82,12 @@ class PerceptionService(Service):
             f"model {self.model_path} loaded: arm {info.arm!r}, input {info.input_hw[1]}x"
             f"{info.input_hw[0]}, {self.cfg.threads} threads",
         )
+
+    def _model_error(self, err: str) -> None:
+        if self.state != "error" or err != self.last_error:
+            self.log("error", f"model not loaded: {err}")
+        self.last_error = err
+        self.state = "error"
 
     def _retry_model(self) -> None:
         if self.core is None:
@@ -66,7 +99,13 @@ class PerceptionService(Service):
             return
         t0 = time.perf_counter()
         try:
-            grid = self.core.process(msg)
+            if isinstance(self.core, DepthBevCore):
+                if self.calibration is None:
+                    self.count("skipped_no_calibration")
+                    return
+                grid = self.core.process(msg, self.calibration, self.orientation)
+            else:
+                grid = self.core.process(msg)
         except FrameError as e:
             self.count(f"skipped_{e.reason}")
             if e.reason not in self._warned:  # one line per kind of fault; the counters carry the rest
@@ -75,15 +114,11 @@ class PerceptionService(Service):
             return
         self.publish("perception/bev", grid)
         ms = (time.perf_counter() - t0) * 1e3
-        self.publish(
-            "perception/latency", messages.Latency(stamp_ns=stamp_of(msg), service=NAME, latency_ms=ms)
-        )
+        self.publish("perception/latency", messages.Latency(stamp_ns=stamp_of(msg), service=NAME, latency_ms=ms))
         self.count("frames")
 
 
-def main(
-    bus: Bus | None = None, clock: Clock | None = None, config: Any = None, argv: list[str] | None = None
-) -> int:
+def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None, argv: list[str] | None = None) -> int:
     import argparse
     import sys
 

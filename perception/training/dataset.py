@@ -106,9 +106,7 @@ class Frames:
 
     rgb: torch.Tensor  # (N, 3, h, w) uint8, resized to the network input
     depth: torch.Tensor  # (N, 1, h, w) float16 metres, clipped
-    labels: dict[
-        str, torch.Tensor
-    ]  # BEV (N, rows, cols) float32: occupancy, structure, target, observability
+    labels: dict[str, torch.Tensor]  # BEV (N, rows, cols) float32: occupancy, structure, target, observability
     polar: dict[str, torch.Tensor]  # polar (N, R, A) float32, same keys
     first_hit: torch.Tensor  # (N, A) int64
     ray_valid: torch.Tensor  # (N, A) bool

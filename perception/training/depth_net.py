@@ -30,9 +30,7 @@ VERSION = "1"
 
 
 def _conv(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
-    return nn.Sequential(
-        nn.Conv2d(cin, cout, 3, stride, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True)
-    )
+    return nn.Sequential(nn.Conv2d(cin, cout, 3, stride, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
 
 
 class DepthNet(nn.Module):
@@ -92,10 +90,7 @@ def train(config: Path, data: Path, out: Path, seed: int = 0) -> Path:
             step += 1
             losses.append(float(loss.detach()))
             log.write(
-                json.dumps(
-                    {"arm": cfg.arm, "stage": "depth", "epoch": epoch, "step": step, "loss": losses[-1]}
-                )
-                + "\n"
+                json.dumps({"arm": cfg.arm, "stage": "depth", "epoch": epoch, "step": step, "loss": losses[-1]}) + "\n"
             )
         log.flush()
         print(

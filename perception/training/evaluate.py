@@ -116,9 +116,7 @@ def evaluate(
             for k in ("structure", "target"):
                 for cause, n in M.fp_decomposition(probs[k], lbl[k], lbl["observability"], grid).items():
                     fp[k][cause] += n
-            bearing += M.same_bearing_range_error(
-                probs["structure"], lbl["structure"], lbl["observability"], grid
-            )
+            bearing += M.same_bearing_range_error(probs["structure"], lbl["structure"], lbl["observability"], grid)
             wm.add(i, probs, lbl)
             if len(kept) < keep:
                 kept.append({"frame": f, "probs": probs, "labels": lbl})
@@ -199,8 +197,7 @@ def table(rows: list[tuple[str, dict[str, Any]]]) -> str:
         "",
         "False positives by cause (% of FP cells) and same-bearing range error:",
         "",
-        "| arm | str extent | str range | str halluc. | tgt extent | tgt range | tgt halluc. |"
-        " str range err m |",
+        "| arm | str extent | str range | str halluc. | tgt extent | tgt range | tgt halluc. | str range err m |",
         "|" + "---|" * 8,
     ]
     for name, r in rows:
@@ -232,8 +229,7 @@ def figure(data: Path, kept_by_arm: list[tuple[str, list[dict[str, Any]]]], out:
         rgb = ds.read_rgb(data / first["frame"]["rgb"])
         rgb = cv2.resize(rgb, (int(rgb.shape[1] * h / rgb.shape[0]), h))
         cells = [
-            np.pad(c, ((2, 2), (2, 2), (0, 0)))
-            for c in [rgb, bev] + [_bev_rgb(k[i]["probs"]) for _, k in kept_by_arm]
+            np.pad(c, ((2, 2), (2, 2), (0, 0))) for c in [rgb, bev] + [_bev_rgb(k[i]["probs"]) for _, k in kept_by_arm]
         ]
         widths = [c.shape[1] for c in cells]
         rows.append(np.concatenate(cells, axis=1))

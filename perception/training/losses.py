@@ -13,9 +13,7 @@ import torch.nn.functional as F
 EPS = 1e-6
 
 
-def masked_bce(
-    logits: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, pos_weight: float = 1.0
-) -> torch.Tensor:
+def masked_bce(logits: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, pos_weight: float = 1.0) -> torch.Tensor:
     """Task loss of one field: BCE over the cells the mask keeps (observability masking)."""
     pw = torch.tensor(pos_weight, dtype=logits.dtype, device=logits.device)
     per = F.binary_cross_entropy_with_logits(logits, target, reduction="none", pos_weight=pw)

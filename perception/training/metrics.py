@@ -130,16 +130,14 @@ class WorldMap:
         x, y = grid.cell_xy
         self.fan = grid.in_fov()
         pts = [
-            frames.bev_to_world(x[self.fan], y[self.fan], p["position"][0], p["position"][1], p["yaw"])
-            for p in poses
+            frames.bev_to_world(x[self.fan], y[self.fan], p["position"][0], p["position"][1], p["yaw"]) for p in poses
         ]
         n = np.concatenate([q[0] for q in pts])
         e = np.concatenate([q[1] for q in pts])
         self.n0, self.e0 = n.min() - grid.cell_m, e.min() - grid.cell_m
         self.shape = (int((n.max() - self.n0) / grid.cell_m) + 2, int((e.max() - self.e0) / grid.cell_m) + 2)
         self.idx = [
-            (((q[0] - self.n0) / grid.cell_m).astype(int), ((q[1] - self.e0) / grid.cell_m).astype(int))
-            for q in pts
+            (((q[0] - self.n0) / grid.cell_m).astype(int), ((q[1] - self.e0) / grid.cell_m).astype(int)) for q in pts
         ]
         self.max: dict[str, np.ndarray] = {}
         self.sum: dict[str, np.ndarray] = {}

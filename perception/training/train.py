@@ -70,9 +70,7 @@ def make_batch(fr: ds.Frames, idx: np.ndarray, flip: np.ndarray | None = None) -
 def task_loss(
     out: dict[str, torch.Tensor], b: Batch, weights: dict[str, float], pos: dict[str, float]
 ) -> dict[str, torch.Tensor]:
-    fan = torch.ones_like(
-        b["bev_observability"]
-    )  # observability is supervised everywhere (0 outside the fan)
+    fan = torch.ones_like(b["bev_observability"])  # observability is supervised everywhere (0 outside the fan)
     parts = {}
     for i, k in enumerate(FIELDS):
         if weights.get(k, 0.0) <= 0:
@@ -120,9 +118,7 @@ class Objective:
         self.dtheta = math.radians(grid.hfov_deg) / grid.n_azimuth
 
     def inputs(self, b: Batch) -> torch.Tensor:
-        return (
-            ds.teacher_input(b["rgb"], b["depth"]) if self.stage == "teacher" else ds.student_input(b["rgb"])
-        )
+        return ds.teacher_input(b["rgb"], b["depth"]) if self.stage == "teacher" else ds.student_input(b["rgb"])
 
     def __call__(self, net: AquaBevNet, b: Batch) -> tuple[torch.Tensor, dict[str, float]]:
         w = self.cfg.weights
@@ -165,9 +161,7 @@ class Objective:
 
 
 @torch.no_grad()
-def predict(
-    net: AquaBevNet, fr: ds.Frames, teacher_inputs: bool = False, bs: int = 32
-) -> dict[str, np.ndarray]:
+def predict(net: AquaBevNet, fr: ds.Frames, teacher_inputs: bool = False, bs: int = 32) -> dict[str, np.ndarray]:
     """Probabilities per BEV field for every frame of a split: field → (N, rows, cols)."""
     net.eval()
     outs: list[torch.Tensor] = []
@@ -204,9 +198,7 @@ def run_stage(
     bs = cfg.train.batch_size
     steps_per_epoch = max(1, math.ceil(len(fr) / bs))
     max_steps = cfg.train.max_steps or epochs * steps_per_epoch
-    sched = torch.optim.lr_scheduler.OneCycleLR(
-        opt, max_lr=cfg.train.lr, total_steps=max_steps, pct_start=0.15
-    )
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.train.lr, total_steps=max_steps, pct_start=0.15)
     start_epoch, step = 0, 0
     if ckpt_path.exists():
         ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
@@ -291,9 +283,7 @@ def grid_dict(grid: BevGrid) -> dict[str, Any]:
 def load_net(path: Path) -> AquaBevNet:
     """A network from a stage checkpoint or a final model.pt."""
     ck = torch.load(path, map_location="cpu", weights_only=False)
-    net = AquaBevNet(
-        ModelConfig.from_dict(ck["model_cfg"]), BevGrid(**ck.get("grid", grid_dict(DEFAULT_GRID)))
-    )
+    net = AquaBevNet(ModelConfig.from_dict(ck["model_cfg"]), BevGrid(**ck.get("grid", grid_dict(DEFAULT_GRID))))
     net.load_state_dict(ck["model"])
     return net.eval()
 
@@ -317,9 +307,7 @@ def train(
     grid = ds.grid_of(man)
     fr = ds.load_split(data, "train", hw, lim, stride=cfg.train.frame_stride)
     val = (
-        ds.load_split(data, "val", hw, lim, stride=max(cfg.train.frame_stride, 4))
-        if man["splits"].get("val")
-        else None
+        ds.load_split(data, "val", hw, lim, stride=max(cfg.train.frame_stride, 4)) if man["splits"].get("val") else None
     )
     print(f"data: {len(fr)} train frames, {len(val) if val else 0} val frames from {data}", flush=True)
     logf = (out / "metrics.jsonl").open("a")

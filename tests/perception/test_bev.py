@@ -13,9 +13,7 @@ from bus import bev_grid
 from perception.bev import BevCore, BevModel, FrameError, ModelError, decode_jpeg
 
 
-def jpeg_msg(
-    img: np.ndarray, stamp_ns: int = 1_700_000_000_123_456_789, fmt: str = "jpeg"
-) -> CompressedImage:
+def jpeg_msg(img: np.ndarray, stamp_ns: int = 1_700_000_000_123_456_789, fmt: str = "jpeg") -> CompressedImage:
     ok, buf = cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
     assert ok
     m = CompressedImage(frame_id="camera", format=fmt, data=buf.tobytes())
@@ -81,3 +79,11 @@ def test_bad_model_files_raise_model_errors(tmp_path: Path, tiny_onnx: Path) -> 
         onnx.save(bad, str(path))
         with pytest.raises(ModelError, match=match):
             BevModel(path)
+
+
+def test_frontends_pick_the_shipped_models() -> None:
+    from perception.config import PerceptionConfig
+
+    assert BevModel(PerceptionConfig().model_path(), threads=1).info.arm == "nav"
+    assert BevModel(PerceptionConfig(frontend="aquabev").model_path(), threads=1).info.arm == "base"
+    assert PerceptionConfig(frontend="depth").model_path().name == "depth_net.onnx"

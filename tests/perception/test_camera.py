@@ -109,9 +109,7 @@ def test_unopenable_source_keeps_the_service_up(router: str, bus_client: Any, tm
     proc = run(router, profile(tmp_path, str(tmp_path / "absent.avi")))
     try:
         ok = wait_for(
-            lambda: (
-                health and health[-1].state == "error" and health[-1].counters.get("open_failures", 0) >= 2
-            ),
+            lambda: health and health[-1].state == "error" and health[-1].counters.get("open_failures", 0) >= 2,
             30,
         )
         assert ok, health[-1:]

@@ -47,3 +47,30 @@ def test_water_only_depth_gives_empty_fields() -> None:
     cam = {"width": 64, "height": 36, "fx": 38.0, "fy": 38.0, "cx": 32.0, "cy": 18.0}
     out = DepthFrontEnd().fields(np.zeros((36, 64), np.float32), None, cam, (0.0, 0.0, 0.0, 1.0))
     assert all(float(v.sum()) == 0.0 for v in out.values())
+
+
+def test_live_depth_core_on_a_recorded_frame() -> None:
+    from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
+    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+
+    from bus import bev_grid
+    from perception.bev import FrameError
+    from perception.depth_frontend import DepthBevCore
+    from tests.conftest import REPO
+
+    core = DepthBevCore(DepthFrontEnd(REPO / "perception/models/depth_net.onnx", threads=1))
+    img = CompressedImage(format="jpeg", data=(REPO / "tests/data/perception/E-2_000154.jpg").read_bytes())
+    img.timestamp.FromNanoseconds(42)
+    cal = CameraCalibration(width=320, height=180)
+    cal.K.extend([190.68, 0.0, 160.0, 0.0, 190.68, 90.0, 0.0, 0.0, 1.0])
+    g = core.process(img, cal, (0.0, 0.0, 0.0, 1.0))
+    f = bev_grid.from_foxglove(g)
+    assert g.timestamp.ToNanoseconds() == 42
+    assert f["observability"].sum() > 200 and f["target"].sum() == 0  # no segmentation on the bus
+    small = CameraCalibration(width=160, height=90)
+    small.K.extend([95.0, 0.0, 80.0, 0.0, 95.0, 45.0, 0.0, 0.0, 1.0])
+    try:
+        core.process(img, small, (0.0, 0.0, 0.0, 1.0))
+        raise AssertionError("a frame of another size than the calibration must be refused")
+    except FrameError as e:
+        assert e.reason == "wrong_size"

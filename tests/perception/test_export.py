@@ -21,9 +21,7 @@ def test_exported_model_matches_pytorch(tiny_onnx: Path) -> None:
     net, _ = export.load_checkpoint(tiny_onnx.with_suffix(".pt"))
     wrapper = export.ImageToBev(net).eval()
     sess = ort.InferenceSession(str(tiny_onnx), providers=["CPUExecutionProvider"])
-    assert [(i.name, i.type, i.shape) for i in sess.get_inputs()] == [
-        ("image", "tensor(uint8)", [72, 128, 3])
-    ]
+    assert [(i.name, i.type, i.shape) for i in sess.get_inputs()] == [("image", "tensor(uint8)", [72, 128, 3])]
     assert [o.name for o in sess.get_outputs()] == ["occupancy", "structure", "target", "observability"]
     rng = np.random.default_rng(3)
     for _ in range(3):
@@ -37,18 +35,11 @@ def test_exported_model_matches_pytorch(tiny_onnx: Path) -> None:
 
 
 def test_metadata_names_the_grid_fields_and_sizes(tiny_onnx: Path) -> None:
-    props = (
-        ort.InferenceSession(str(tiny_onnx), providers=["CPUExecutionProvider"])
-        .get_modelmeta()
-        .custom_metadata_map
-    )
+    props = ort.InferenceSession(str(tiny_onnx), providers=["CPUExecutionProvider"]).get_modelmeta().custom_metadata_map
     grid = json.loads(props["aquabev.grid"])
     assert grid == {k: getattr(DEFAULT_GRID, k) for k in DEFAULT_GRID.__dataclass_fields__}
     assert json.loads(props["aquabev.fields"]) == ["occupancy", "structure", "target", "observability"]
-    assert (
-        json.loads(props["aquabev.input"])["width"] == 128
-        and json.loads(props["aquabev.net_input"])["height"] == 40
-    )
+    assert json.loads(props["aquabev.input"])["width"] == 128 and json.loads(props["aquabev.net_input"])["height"] == 40
     assert props["aquabev.version"] == "1" and props["aquabev.arm"] == "tiny"
 
 

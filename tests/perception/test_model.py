@@ -39,12 +39,8 @@ def test_polar_to_cartesian_resampling_uses_the_bus_geometry() -> None:
     cell's bearing: bilinear resampling of linear ramps is exact, so this pins the geometry to the cell."""
     g = DEFAULT_GRID
     net = AquaBevNet(TINY)
-    r_idx = (
-        torch.arange(g.n_range, dtype=torch.float32).view(1, 1, -1, 1).expand(1, 1, g.n_range, g.n_azimuth)
-    )
-    a_idx = (
-        torch.arange(g.n_azimuth, dtype=torch.float32).view(1, 1, 1, -1).expand(1, 1, g.n_range, g.n_azimuth)
-    )
+    r_idx = torch.arange(g.n_range, dtype=torch.float32).view(1, 1, -1, 1).expand(1, 1, g.n_range, g.n_azimuth)
+    a_idx = torch.arange(g.n_azimuth, dtype=torch.float32).view(1, 1, 1, -1).expand(1, 1, g.n_range, g.n_azimuth)
     bev_r = net.to_bev(r_idx.contiguous())[0, 0].numpy()
     bev_a = net.to_bev(a_idx.contiguous())[0, 0].numpy()
     r, th = g.cell_polar
@@ -59,9 +55,7 @@ def test_polar_to_cartesian_resampling_uses_the_bus_geometry() -> None:
     # the cell's polar bin (bus/bev_grid.py) is the one the resampling reads most from
     ri, ai = g.polar_index_of_cells()
     ok = inner & (ri >= 0)
-    assert np.all(np.abs(bev_r[ok] - ri[ok]) <= 0.5 + 1e-3) and np.all(
-        np.abs(bev_a[ok] - ai[ok]) <= 0.5 + 1e-3
-    )
+    assert np.all(np.abs(bev_r[ok] - ri[ok]) <= 0.5 + 1e-3) and np.all(np.abs(bev_a[ok] - ai[ok]) <= 0.5 + 1e-3)
 
 
 def test_left_image_columns_are_left_rays() -> None:

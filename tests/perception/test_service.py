@@ -152,3 +152,19 @@ def test_missing_model_is_an_error_state_that_recovers(router: str, bus_client: 
     finally:
         out = stop(proc)
     assert "no such model file" in out and "Traceback" not in out
+
+
+def test_oracle_frontend_is_refused_live_with_a_clear_error(profile: Any) -> None:
+    import msgspec
+
+    from perception.config import PerceptionConfig
+    from perception.service import PerceptionService
+
+    prof = msgspec.structs.replace(profile, perception=PerceptionConfig(frontend="oracle"))
+    svc = PerceptionService(config=prof)
+    try:
+        assert svc.state == "error" and "not on the bus" in svc.last_error and svc.core is None
+        svc.on_image(frame(1))
+        assert svc.counters.get("skipped_no_model") == 1
+    finally:
+        svc.close()

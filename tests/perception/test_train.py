@@ -51,9 +51,7 @@ def test_a_few_steps_reduce_the_loss(synth_data: Path, tiny_config: Path, tmp_pa
 
 def test_cli_trains_resumes_and_logs(synth_data: Path, tiny_config: Path, tmp_path: Path) -> None:
     out = tmp_path / "run"
-    r = run_cli(
-        "train", str(tiny_config), "--data", str(synth_data), "--out", str(out), "--seed", "1", timeout=300
-    )
+    r = run_cli("train", str(tiny_config), "--data", str(synth_data), "--out", str(out), "--seed", "1", timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     for f in ("base.pt", "teacher.pt", "nav.pt", "model.pt", "metrics.jsonl"):
         assert (out / f).exists(), f
