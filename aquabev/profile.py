@@ -16,6 +16,7 @@ import msgspec
 
 from bus.config import BusConfig, check_endpoint
 from mission.config import MissionConfig
+from perception.config import PerceptionConfig
 from sim_shim.config import SimConfig
 from sonar_driver.config import SonarConfig
 from vehicle.config import VehicleConfig
@@ -68,6 +69,7 @@ class Profile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     vehicle: VehicleConfig | None = None
     mission: MissionConfig | None = None
     sonar: SonarConfig | None = None
+    perception: PerceptionConfig | None = None
 
     def process(self, name: str) -> ProcessEntry | None:
         return next((p for p in self.processes if p.name == name), None)

@@ -9,4 +9,5 @@ COMMAND_MODULES: list[str] = [
     "sim",  # sim <subcommand>: emulators, worlds, datasets
     "vehicle",  # vehicle inspect
     "sonar",  # sonar inspect, sonar to-mcap
+    "perception",  # train, eval, export
 ]
