@@ -69,6 +69,14 @@ CATALOG: dict[str, Topic] = {
         Topic("cmd/setpoint", "aquabev.Setpoint", 10.0, _P.REAL_TIME, _C.BLOCK),
         Topic("sim/clock", "aquabev.SimClock", None, _P.REAL_TIME, _C.BLOCK),
         Topic("sim/truth", "aquabev.SimTruth", None, _P.DATA, _C.BLOCK),
+        # Ground-truth images of each camera frame (same stamp as camera/image), for the depth-based
+        # front ends of the paper's closed-loop protocol: true depth (oracle) and segmentation (targets).
+        Topic("sim/depth", "foxglove.RawImage", None, _P.DATA, _C.DROP, recorded=False,
+              description="32FC1 metres along the optical axis, 0 = open water"),
+        Topic("sim/segmentation", "foxglove.RawImage", None, _P.DATA, _C.DROP, recorded=False,
+              description="mono8 class ids: 0 water, 1 seabed, 2 structure, 3 target"),
+        Topic("sim/world_maps", "foxglove.Grid", None, _P.DATA_LOW, _C.BLOCK, latched=True,
+              description="true world maps (structure, target) in the world frame"),
         Topic("launcher/state", "aquabev.LauncherState", 1.0, _P.INTERACTIVE_LOW, _C.BLOCK),
     ]
 }
