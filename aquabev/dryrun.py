@@ -8,6 +8,8 @@ stack, and writes the recording, a report folder and the metrics."""
 from __future__ import annotations
 
 import json
+import os
+import socket
 import subprocess
 import sys
 import threading
@@ -34,6 +36,24 @@ class DryRunOptions:
     out_dir: Path = Path("runs/dry-run")
     profile: str = "sim"
     quiet: bool = False
+    isolated: bool = False  # free loopback ports for every socket, so several runs (or tests) share a machine
+
+
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def port_overrides() -> dict[str, Any]:
+    """Every loopback endpoint of the sim profile moved to a free port."""
+    mav, http, udp = free_port(socket.SOCK_DGRAM), free_port(), free_port(socket.SOCK_DGRAM)
+    return {
+        "bus": {"router": f"tcp/127.0.0.1:{free_port()}"},
+        "vehicle": {"connection": f"udpin:127.0.0.1:{mav}"},
+        "sim": {"autopilot_mavlink": [f"udpout:127.0.0.1:{mav}"], "sonar_emulator": f"127.0.0.1:{http}"},
+        "sonar": {"http_port": http, "udp_port": udp},
+    }
 
 
 def overrides(opts: DryRunOptions, base: profile_mod.Profile) -> dict[str, Any]:
@@ -44,13 +64,18 @@ def overrides(opts: DryRunOptions, base: profile_mod.Profile) -> dict[str, Any]:
         if p.module == "bus.record_service":
             d["args"] = [rec]
         procs.append(d)
-    over: dict[str, Any] = {"processes": procs}
+    # Services follow the simulator's sim/clock, so the run is the same at any --speed.
+    over: dict[str, Any] = {"processes": procs, "clock": "sim"}
+    if opts.isolated:
+        over = profile_mod.merge(over, port_overrides())
     if base.sim is not None:  # type: ignore[attr-defined]
-        over["sim"] = {"world": opts.world, "speed": opts.speed}
+        over = profile_mod.merge(over, {"sim": {"world": opts.world, "speed": opts.speed}})
     if base.perception is not None:  # type: ignore[attr-defined]
         over["perception"] = {"frontend": opts.frontend}
     if base.mission is not None:  # type: ignore[attr-defined]
-        over["mission"] = {"time_limit_s": opts.time_limit_s}
+        # a fresh state folder: a dry run never resumes another run's maps
+        over["mission"] = {"time_limit_s": opts.time_limit_s,
+                           "maps": {"state_dir": str((opts.out_dir / "mission").resolve())}}
     return over
 
 
@@ -61,6 +86,8 @@ class DryRun:
         if opts.speed <= 0:
             raise CliError(f"--speed must be positive, found {opts.speed}", 2)
         self.opts = opts
+        if opts.isolated:
+            os.environ.pop(profile_mod.ENV_ROUTER, None)  # the ports are ours; nothing may move the router
         base = profile_mod.load(opts.profile)
         opts.out_dir.mkdir(parents=True, exist_ok=True)
         self.profile_path = opts.out_dir / "profile.toml"
@@ -107,8 +134,10 @@ class DryRun:
         o = self.opts
         logs = o.out_dir / "logs"
         self.say(f"starting the stack ({self.profile_path}), logs in {logs}")
+        env = dict(os.environ)
+        env.pop(profile_mod.ENV_ROUTER, None)  # the derived profile says where the router is
         launcher = subprocess.Popen(
-            [sys.executable, "-m", "aquabev", "up", str(self.profile_path), "--logs", str(logs)],
+            [sys.executable, "-m", "aquabev", "up", str(self.profile_path), "--logs", str(logs)], env=env,
             stdout=subprocess.DEVNULL,
             stderr=open(logs.parent / "launcher.log", "wb"),  # noqa: SIM115
         )

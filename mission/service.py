@@ -219,7 +219,15 @@ class MissionService(Service):
         return p.area if p is not None and p.area is not None else self.cfg.verifier.geofence
 
     def _free(self) -> tuple[np.ndarray, np.ndarray]:
-        clr = clearance(self.maps.obstacles(), self.maps.spec.cell)
+        obstacles = self.maps.obstacles()
+        latest = self.poses.latest()
+        if latest is not None:
+            # The hull occupies its own footprint, so anything mapped there is a false positive (a
+            # near-field prediction right in front of the camera): clear it, as robot costmaps do, or
+            # every rollout would start "in collision" and the vehicle could never move.
+            r = int(math.ceil(self.cfg.mddp.hull_radius_m / self.maps.spec.cell))
+            obstacles = obstacles & ~_disc(obstacles.shape, self.maps.spec.cell_of(latest[1].x, latest[1].y), r)
+        clr = clearance(obstacles, self.maps.spec.cell)
         return clr, clr > self.cfg.mddp.hull_radius_m
 
     def _act(self, actions: list[str]) -> None:
@@ -359,6 +367,8 @@ class MissionService(Service):
     ) -> None:
         if goal is None:
             self.send_setpoint(now, pose, depth, 0.0, 0.0)
+            if not returning and self._decision is None and not self.exploration_done:
+                self.request_decision("start")  # the first decision may have found no pose yet
             return
         dist = math.hypot(goal[0] - pose.x, goal[1] - pose.y)
         if dist <= self.cfg.planner.arrival_radius_m:

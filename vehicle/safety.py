@@ -227,12 +227,14 @@ class SafetyCore:
         here = _pose_position(pose)
         if self.state == ACTIVE and self.latest is not None:
             out.setpoint = clamp_setpoint(self.latest, here, self.cfg, self.poly, now_ns)
+            out.request_mode = "GUIDED"  # setpoints reach the thrusters only in GUIDED (back from a depth hold)
             if out.setpoint is None:
                 self.rejected += 1
         elif self.state == HOLD:
             if self.hold_point is not None:
                 p, yaw = self.hold_point
                 out.setpoint = WireSetpoint(position=p, yaw=yaw, stamp_ns=now_ns)
+                out.request_mode = "GUIDED"
             else:
                 out.request_mode = "ALT_HOLD"  # no pose to hold a position on: hold depth
         elif self.state == SURFACE:

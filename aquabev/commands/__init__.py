@@ -2,6 +2,7 @@
 
 COMMAND_MODULES: list[str] = [
     "config",
+    "dryrun",  # dry-run: the whole loop against the simulator
     "stack",  # up, down
     "operator",  # status, start, abort, pause, resume
     "recording",  # record, recover, replay
