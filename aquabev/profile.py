@@ -14,6 +14,7 @@ from typing import Any, Literal
 
 import msgspec
 
+from aquabev.preflight import PreflightConfig
 from bus.config import BusConfig, check_endpoint
 from mission.config import MissionConfig
 from perception.config import PerceptionConfig
@@ -70,6 +71,7 @@ class Profile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     mission: MissionConfig | None = None
     sonar: SonarConfig | None = None
     perception: PerceptionConfig | None = None
+    preflight: PreflightConfig | None = None  # `aquabev mission pool`'s checklist (aquabev/preflight.py)
 
     def process(self, name: str) -> ProcessEntry | None:
         return next((p for p in self.processes if p.name == name), None)
