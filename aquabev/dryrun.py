@@ -8,7 +8,6 @@ stack, and writes the recording, a report folder and the metrics."""
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 import threading
 import time
@@ -17,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from aquabev import profile as profile_mod
+from aquabev import stackrun
 from aquabev.errors import CliError
 from bus import messages
 from bus.session import Bus, BusError, QueryTimeout
@@ -75,19 +75,7 @@ class DryRun:
             print(f"[dry-run] {text}", file=sys.stderr, flush=True)
 
     def _wait_services(self, bus: Bus, timeout_s: float) -> None:
-        want = {p.name for p in self.prof.processes if p.enabled}
-        end = time.monotonic() + timeout_s
-        alive: set[str] = set()
-        while time.monotonic() < end:
-            alive = bus.alive_services(0.5)
-            if want <= alive:
-                return
-            time.sleep(0.5)
-        raise CliError(
-            f"services did not come up within {timeout_s:.0f} s: missing {', '.join(sorted(want - alive))}"
-            f" (logs in {self.opts.out_dir / 'logs'})",
-            1,
-        )
+        stackrun.wait_services(bus, self.prof, timeout_s, self.opts.out_dir / "logs")
 
     def _start_mission(self, bus: Bus, timeout_s: float) -> dict[str, Any]:
         body = {"time_limit_s": self.opts.time_limit_s}
@@ -107,11 +95,7 @@ class DryRun:
         o = self.opts
         logs = o.out_dir / "logs"
         self.say(f"starting the stack ({self.profile_path}), logs in {logs}")
-        launcher = subprocess.Popen(
-            [sys.executable, "-m", "aquabev", "up", str(self.profile_path), "--logs", str(logs)],
-            stdout=subprocess.DEVNULL,
-            stderr=open(logs.parent / "launcher.log", "wb"),  # noqa: SIM115
-        )
+        launcher = stackrun.start_launcher(self.profile_path, logs)
         t_wall0 = time.monotonic()
         result: dict[str, Any] = {}
         try:
@@ -142,15 +126,7 @@ class DryRun:
             st = self.status
             result = self.metrics(st, time.monotonic() - t_wall0, (self.sim_ns - t_sim0) / 1e9)
         finally:
-            try:
-                bus.query("launcher/cmd/stop", {}, timeout_s=5)
-            except (QueryTimeout, BusError):
-                launcher.terminate()
-            bus.close()
-            try:
-                launcher.wait(60)
-            except subprocess.TimeoutExpired:
-                launcher.kill()
+            stackrun.stop_stack(bus, launcher)
         from aquabev.report import write_report
 
         rec = o.out_dir / "recording.mcap"

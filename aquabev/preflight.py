@@ -111,9 +111,10 @@ def _on_segment(p: tuple[float, float], a: tuple[float, float], b: tuple[float, 
     cross = (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0])
     if abs(cross) > 1e-9:
         return False
-    return min(a[0], b[0]) - 1e-9 <= p[0] <= max(a[0], b[0]) + 1e-9 and min(a[1], b[1]) - 1e-9 <= p[1] <= max(
-        a[1], b[1]
-    ) + 1e-9
+    return (
+        min(a[0], b[0]) - 1e-9 <= p[0] <= max(a[0], b[0]) + 1e-9
+        and min(a[1], b[1]) - 1e-9 <= p[1] <= max(a[1], b[1]) + 1e-9
+    )
 
 
 def _fmt_hz(v: float) -> str:

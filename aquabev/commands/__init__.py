@@ -4,6 +4,7 @@ COMMAND_MODULES: list[str] = [
     "config",
     "stack",  # up, down
     "operator",  # status, start, abort, pause, resume
+    "mission",  # mission pool: preflight, start, live view, abort
     "recording",  # record, recover, replay
     "view",  # the live view (Foxglove)
     "sim",  # sim <subcommand>: emulators, worlds, datasets

@@ -1,0 +1,383 @@
+"""`aquabev mission pool`: the pool mission script. Preflight checklist (aquabev/preflight.py), start through
+the operator path (`mission/cmd/start`), a live view until the mission ends, Ctrl-C = abort
+(`mission/cmd/abort` and `vehicle/cmd/hold`), then the metrics. `--dry-run` runs the same script against
+the simulator's `pool` world, with the stack started through the launcher."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import threading
+import time
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from aquabev.errors import CliError
+
+END_STATES = ("DONE", "ABORTED")
+LIVE_STATES = ("PREFLIGHT", "ARMING", "EXPLORING", "RETURNING", "SURFACING", "PAUSED")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    m = sub.add_parser("mission", help="mission scripts (pool: preflight, start, live view, abort)")
+    msub = m.add_subparsers(dest="mission_cmd", metavar="SCRIPT", required=True)
+    p = msub.add_parser(
+        "pool",
+        help="the pool mission: preflight checklist, start, live status, Ctrl-C aborts",
+        description="Check links, sensor rates, pose, geofence, depth band and the abort path; start the "
+        "mission only when every check passes; follow it live; Ctrl-C sends mission/cmd/abort and "
+        "vehicle/cmd/hold. Exit 0 when the mission ends DONE, 1 when a check fails or it is aborted.",
+    )
+    p.add_argument("--profile", default="pool", help="profile of the running stack (default: pool)")
+    p.add_argument(
+        "--dry-run", action="store_true", help="start the sim stack in the `pool` world, then the same script"
+    )
+    p.add_argument("--time-limit", type=float, help="mission time limit, s (default: [mission].time_limit_s)")
+    p.add_argument("--json", action="store_true", help="no live view; print one JSON object at the end")
+    p.add_argument(
+        "--wait",
+        type=float,
+        default=None,
+        help="repeat the preflight until it passes for up to S seconds (default 0; 120 with --dry-run)",
+    )
+    p.add_argument("--out", type=Path, default=Path("runs/pool-dry-run"), help="dry run: profile, logs, maps")
+    p.set_defaults(func=pool)
+
+
+# --- the profile's written limits -----------------------------------------------------------------------
+def written_limits(path: Path) -> dict[str, Any]:
+    """What the profile file itself says (defaults do not count as "set"): geofence, depth band."""
+    data = tomllib.loads(path.read_text())
+    safety = data.get("vehicle", {}).get("safety", {})
+    from aquabev.preflight import box_polygon
+
+    fence = None
+    if safety.get("geofence_polygon"):
+        fence = [(float(n), float(e)) for n, e in safety["geofence_polygon"]]
+    elif safety.get("geofence_box"):
+        fence = box_polygon([float(v) for v in safety["geofence_box"]])
+    band = None
+    if "depth_min_m" in safety and "depth_max_m" in safety:
+        band = (float(safety["depth_min_m"]), float(safety["depth_max_m"]))
+    return {"geofence": fence, "depth_band": band}
+
+
+# --- observing the bus ------------------------------------------------------------------------------------
+def observe(bus: Any, prof: Any, profile_path: Path) -> Any:
+    """One look at the stack: rates over the window, latest state and pose, the abort path."""
+    from aquabev.preflight import Observations, PreflightConfig
+    from bus import topics
+    from bus.session import QueryTimeout
+
+    cfg = prof.preflight or PreflightConfig()
+    counts = {t: 0 for t in cfg.topics}
+    latest: dict[str, Any] = {}
+    lock = threading.Lock()
+
+    def counter(name: str) -> Any:
+        def cb(_t: str, _raw: Any, _r: int) -> None:
+            with lock:
+                counts[name] += 1
+
+        return cb
+
+    def keep(name: str) -> Any:
+        def cb(_t: str, msg: Any, _r: int) -> None:
+            latest[name] = msg
+
+        return cb
+
+    subs = [bus.subscribe(t, counter(t), raw=True) for t in cfg.topics]
+    subs += [bus.subscribe(t, keep(t)) for t in ("vehicle/state", "nav/pose")]
+    t0 = time.monotonic()
+    alive = bus.alive_services(timeout_s=1.0)
+    hold = _queryable_declared(bus, "vehicle/cmd/hold")
+    try:
+        status: dict[str, Any] | None = bus.query("mission/cmd/status", {}, timeout_s=prof.bus.query_timeout_s)
+    except QueryTimeout:
+        status = None
+    rest = cfg.window_s - (time.monotonic() - t0)
+    if rest > 0:
+        time.sleep(rest)
+    window = time.monotonic() - t0
+    for s in subs:
+        s.undeclare()
+    with lock:
+        rates = {t: n / window for t, n in counts.items()}
+    vs, pose = latest.get("vehicle/state"), latest.get("nav/pose")
+    mission = prof.mission
+    limits = written_limits(profile_path)
+    return Observations(
+        window_s=round(window, 1),
+        rates_hz=rates,
+        catalog_hz={t: topics.CATALOG[t].rate_hz if t in topics.CATALOG else None for t in cfg.topics},
+        link_up=None if vs is None else vs.link.up,
+        heartbeat_age_s=None if vs is None else vs.link.heartbeat_age_s,
+        pose_valid=None if pose is None else pose.valid,
+        pose_reason="" if pose is None else pose.reason,
+        pose_position=None if pose is None else (pose.position[0], pose.position[1]),
+        geofence=limits["geofence"],
+        depth_band=limits["depth_band"],
+        mission_depth_m=None if mission is None else mission.depth_m,
+        mission_area=None if mission is None else tuple(mission.verifier.geofence),
+        vehicle_alive="vehicle" in alive,
+        hold_declared=hold,
+        mission_status=status,
+    )
+
+
+def _queryable_declared(bus: Any, name: str, timeout_s: float = 1.0) -> bool:
+    """Whether a queryable answers on `name`, without calling it (Zenoh's querier matching status)."""
+    q = bus.session.declare_querier(bus.key(name))
+    try:
+        end = time.monotonic() + timeout_s
+        while True:
+            if q.matching_status.matching:
+                return True
+            if time.monotonic() > end:
+                return False
+            time.sleep(0.05)
+    finally:
+        q.undeclare()
+
+
+def preflight(bus: Any, prof: Any, profile_path: Path, wait_s: float, quiet: bool) -> Any:
+    from aquabev.preflight import PreflightConfig, evaluate
+
+    cfg = prof.preflight or PreflightConfig()
+    end = time.monotonic() + wait_s
+    while True:
+        checklist = evaluate(observe(bus, prof, profile_path), cfg)
+        if checklist.ok or time.monotonic() >= end:
+            return checklist
+        if not quiet:
+            print(f"preflight: waiting for {', '.join(checklist.failed)}", flush=True)
+        time.sleep(1.0)
+
+
+def render_checklist(checklist: Any) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title="pool preflight")
+    for col in ("", "check", "measured", "expected"):
+        t.add_column(col)
+    for c in checklist.checks:
+        t.add_row("[green]✓[/]" if c.ok else "[red]✗[/]", c.name, c.measured, c.expected)
+    Console().print(t)
+
+
+# --- running the mission ----------------------------------------------------------------------------------
+class Follower:
+    """The latest mission/status and vehicle/state, from Zenoh's threads."""
+
+    def __init__(self, bus: Any):
+        self.status: Any = None
+        self.vehicle: Any = None
+        self.pose: Any = None
+        bus.subscribe("mission/status", lambda _t, m, _r: setattr(self, "status", m))
+        bus.subscribe("vehicle/state", lambda _t, m, _r: setattr(self, "vehicle", m))
+        bus.subscribe("nav/pose", lambda _t, m, _r: setattr(self, "pose", m))
+
+
+def abort(bus: Any, reason: str, timeout_s: float) -> dict[str, Any]:
+    """Both halves of the abort: the mission's and the vehicle's own hold (works with the mission dead)."""
+    from bus.session import QueryTimeout
+
+    replies: dict[str, Any] = {}
+    for who, q, body in (
+        ("mission", "mission/cmd/abort", {"reason": reason}),
+        ("vehicle", "vehicle/cmd/hold", {"reason": reason}),
+    ):
+        try:
+            replies[who] = bus.query(q, body, timeout_s=timeout_s)
+        except QueryTimeout:
+            replies[who] = None
+    return replies
+
+
+def live_table(f: Follower, started: float) -> Any:
+    from rich.table import Table
+
+    t = Table(title="pool mission (Ctrl-C aborts)", show_header=False)
+    t.add_column("what")
+    t.add_column("value")
+    st, vs, pose = f.status, f.vehicle, f.pose
+    if st is not None:
+        t.add_row("mission", f"{st.state} {st.mission_id} {st.message}")
+        t.add_row(
+            "coverage",
+            f"{st.coverage_pct:.1f} %, targets {st.targets_covered}/{st.targets_total}, "
+            f"explored {st.explored_area_m2:.1f} m²",
+        )
+        t.add_row("events", f"collisions {st.collisions}, deviations {st.deviations}, VLM calls {st.vlm_calls}")
+        t.add_row("mission time", f"{st.elapsed_s:.0f} s")
+    if vs is not None:
+        depth = "-" if vs.depth_m is None else f"{vs.depth_m:.2f} m"
+        t.add_row(
+            "vehicle",
+            f"{'armed' if vs.armed else 'disarmed'} {vs.mode}, depth {depth}, "
+            f"safety {vs.safety_state} {vs.safety_reason}, link {'up' if vs.link.up else 'DOWN'}",
+        )
+    if pose is not None:
+        t.add_row(
+            "pose",
+            f"n {pose.position[0]:.2f} e {pose.position[1]:.2f} d {pose.position[2]:.2f} "
+            f"yaw {math.degrees(pose.yaw):.0f}°" + ("" if pose.valid else f" INVALID {pose.reason}"),
+        )
+    t.add_row("wall time", f"{time.monotonic() - started:.0f} s")
+    return t
+
+
+def metrics(st: Any) -> dict[str, Any]:
+    if st is None:
+        return {}
+    return {
+        "state": st.state,
+        "mission_id": st.mission_id,
+        "coverage_pct": st.coverage_pct,
+        "targets_covered": st.targets_covered,
+        "targets_total": st.targets_total,
+        "time_s": st.elapsed_s,
+        "collisions": st.collisions,
+        "vlm_calls": st.vlm_calls,
+        "deviations": st.deviations,
+        "explored_area_m2": st.explored_area_m2,
+    }
+
+
+def follow(bus: Any, prof: Any, f: Follower, mission_id: str, limit_s: float, live: bool) -> str:
+    """Until the started mission ends; returns "ended", "aborted" (Ctrl-C) or "timeout"."""
+    import contextlib
+
+    started = time.monotonic()
+    view: Any = contextlib.nullcontext()
+    if live:
+        from rich.live import Live
+
+        view = Live(live_table(f, started), refresh_per_second=2)
+    with view as lv:
+        try:
+            while True:
+                st = f.status
+                if st is not None and st.state in END_STATES and st.mission_id == mission_id:
+                    return "ended"
+                if time.monotonic() - started > limit_s:
+                    return "timeout"
+                if lv is not None:
+                    lv.update(live_table(f, started))
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            return "aborted"
+
+
+def run_script(bus: Any, prof: Any, profile_path: Path, args: argparse.Namespace, wait_s: float) -> int:
+    quiet = bool(args.json)
+    checklist = preflight(bus, prof, profile_path, wait_s, quiet)
+    out: dict[str, Any] = {"profile": str(profile_path), "preflight": checklist.to_dict(), "started": False}
+    if not quiet:
+        render_checklist(checklist)
+    if not checklist.ok:
+        if quiet:
+            print(json.dumps(out))
+        raise CliError(f"preflight failed ({', '.join(checklist.failed)}): not starting the mission", 1)
+    f = Follower(bus)
+    body: dict[str, Any] = {} if args.time_limit is None else {"time_limit_s": args.time_limit}
+    reply = bus.query("mission/cmd/start", body, timeout_s=max(5.0, prof.bus.query_timeout_s))
+    if "error" in reply:
+        if quiet:
+            print(json.dumps({**out, "start": reply}))
+        raise CliError(f"the mission refused to start: {reply['error']}", 1)
+    out.update(started=True, mission_id=reply.get("mission_id", ""))
+    if not quiet:
+        print(f"mission {out['mission_id']} started (time limit {reply.get('time_limit_s', '?')} s)", flush=True)
+    time_limit = float(reply.get("time_limit_s") or (prof.mission.time_limit_s if prof.mission else 900.0))
+    ex = prof.mission.executor if prof.mission else None
+    limit = time_limit + (ex.returning_timeout_s + ex.surfacing_timeout_s if ex else 240.0) + 60.0
+    how = follow(bus, prof, f, out["mission_id"], limit, live=not quiet)
+    if how != "ended":
+        reason = "operator abort (Ctrl-C)" if how == "aborted" else "mission script time limit"
+        out["abort"] = abort(bus, reason, prof.bus.query_timeout_s)
+        if not quiet:
+            for who, r in out["abort"].items():
+                print(f"abort {who}: {'no answer' if r is None else r.get('error') or r.get('state') or 'ok'}")
+        end = time.monotonic() + 15.0
+        while time.monotonic() < end and not (f.status is not None and f.status.state in END_STATES):
+            time.sleep(0.2)
+    out["ended"] = how
+    out["metrics"] = metrics(f.status)
+    if quiet:
+        print(json.dumps(out))
+    else:
+        render_metrics(out["metrics"])
+    if how == "ended" and out["metrics"].get("state") == "DONE":
+        return 0
+    raise CliError(f"the mission did not end normally ({how}, state {out['metrics'].get('state', '?')})", 1)
+
+
+def render_metrics(m: dict[str, Any]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title="pool mission metrics")
+    t.add_column("metric")
+    t.add_column("value")
+    for k, v in m.items():
+        t.add_row(k, f"{v:.2f}" if isinstance(v, float) else str(v))
+    Console().print(t)
+
+
+# --- the command ------------------------------------------------------------------------------------------
+def dry_run_profile(out_dir: Path, time_limit_s: float | None, pool_profile: str = "pool") -> tuple[Path, Any]:
+    """The sim profile in the `pool` world with the pool's limits: geofence, depth band, speeds, mission."""
+    from aquabev import dryrun
+    from aquabev import profile as profile_mod
+
+    base = profile_mod.load("sim")
+    pool_data = tomllib.loads(profile_mod.resolve(pool_profile).read_text())
+    prof_pool = profile_mod.load(pool_profile)
+    limit = (
+        time_limit_s if time_limit_s is not None else (prof_pool.mission.time_limit_s if prof_pool.mission else 300.0)
+    )
+    opts = dryrun.DryRunOptions(world="pool", time_limit_s=limit, out_dir=out_dir, profile="sim")
+    over = dryrun.overrides(opts, base)
+    over["sim"]["water_type"] = "pool"
+    over["description"] = "Dry run of the pool mission: the sim stack in the `pool` world with the pool's limits"
+    over["vehicle"] = {"safety": pool_data["vehicle"]["safety"]}
+    mission = dict(pool_data["mission"])
+    mission["time_limit_s"] = limit
+    mission["maps"] = {**mission.get("maps", {}), "state_dir": str((out_dir / "mission").resolve())}
+    over["mission"] = mission
+    if "preflight" in pool_data:
+        over["preflight"] = pool_data["preflight"]
+    path = out_dir / "profile.toml"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return path, profile_mod.derive("sim", over, path)
+
+
+def pool(args: argparse.Namespace) -> int:
+    from aquabev import profile as profile_mod
+    from aquabev import stackrun
+    from bus.session import Bus
+
+    if args.time_limit is not None and not args.time_limit > 0:
+        raise CliError(f"--time-limit must be positive, found {args.time_limit}", 2)
+    if not args.dry_run:
+        path = profile_mod.resolve(args.profile)
+        prof = profile_mod.load(path)
+        with Bus.open(prof.bus) as bus:
+            return run_script(bus, prof, path, args, args.wait or 0.0)
+    path, prof = dry_run_profile(args.out, args.time_limit, args.profile)
+    logs = args.out / "logs"
+    if not args.json:
+        print(f"dry run: starting the sim stack in the pool world ({path}), logs in {logs}", flush=True)
+    launcher = stackrun.start_launcher(path, logs)
+    bus: Bus | None = None
+    try:
+        bus = Bus.open(prof.bus, retry_s=30.0)
+        stackrun.wait_services(bus, prof, 120.0, logs)
+        return run_script(bus, prof, path, args, 120.0 if args.wait is None else args.wait)
+    finally:
+        stackrun.stop_stack(bus, launcher)

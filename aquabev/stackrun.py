@@ -1,0 +1,57 @@
+"""Running a whole stack from a command: the launcher as a child process, waiting for its services, and
+stopping it through `launcher/cmd/stop`. Shared by `aquabev dry-run` and `aquabev mission pool --dry-run`."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from aquabev.errors import CliError
+from aquabev.profile import Profile
+from bus.session import Bus, BusError, QueryTimeout
+
+
+def start_launcher(profile_path: Path, logs: Path) -> subprocess.Popen[bytes]:
+    """`aquabev up PROFILE --logs LOGS` as a child; its own output goes to LOGS/../launcher.log."""
+    logs.mkdir(parents=True, exist_ok=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "aquabev", "up", str(profile_path), "--logs", str(logs)],
+        stdout=subprocess.DEVNULL,
+        stderr=open(logs.parent / "launcher.log", "wb"),  # noqa: SIM115
+    )
+
+
+def wait_services(bus: Bus, prof: Profile, timeout_s: float, logs: Path) -> None:
+    """Wait until every enabled process of the profile holds its liveliness token."""
+    want = {p.name for p in prof.processes if p.enabled}
+    end = time.monotonic() + timeout_s
+    alive: set[str] = set()
+    while time.monotonic() < end:
+        alive = bus.alive_services(0.5)
+        if want <= alive:
+            return
+        time.sleep(0.5)
+    raise CliError(
+        f"services did not come up within {timeout_s:.0f} s: missing {', '.join(sorted(want - alive))}"
+        f" (logs in {logs})",
+        1,
+    )
+
+
+def stop_stack(bus: Bus | None, launcher: subprocess.Popen[bytes], wait_s: float = 60.0) -> None:
+    """Ask the launcher to stop (SIGTERM if it does not answer), close the bus, reap the launcher."""
+    try:
+        if bus is None:
+            raise BusError("no bus")
+        bus.query("launcher/cmd/stop", {}, timeout_s=5)
+    except (QueryTimeout, BusError):
+        launcher.terminate()
+    if bus is not None:
+        bus.close()
+    try:
+        launcher.wait(wait_s)
+    except subprocess.TimeoutExpired:
+        launcher.kill()
+        launcher.wait()
