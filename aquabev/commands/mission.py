@@ -159,13 +159,14 @@ def preflight(bus: Any, prof: Any, profile_path: Path, wait_s: float, quiet: boo
 
 def render_checklist(checklist: Any) -> None:
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     t = Table(title="pool preflight")
     for col in ("", "check", "measured", "expected"):
         t.add_column(col)
     for c in checklist.checks:
-        t.add_row("[green]✓[/]" if c.ok else "[red]✗[/]", c.name, c.measured, c.expected)
+        t.add_row("[green]✓[/]" if c.ok else "[red]✗[/]", escape(c.name), escape(c.measured), escape(c.expected))
     Console().print(t)
 
 
@@ -199,6 +200,7 @@ def abort(bus: Any, reason: str, timeout_s: float) -> dict[str, Any]:
 
 
 def live_table(f: Follower, started: float) -> Any:
+    from rich.markup import escape
     from rich.table import Table
 
     t = Table(title="pool mission (Ctrl-C aborts)", show_header=False)
@@ -206,7 +208,7 @@ def live_table(f: Follower, started: float) -> Any:
     t.add_column("value")
     st, vs, pose = f.status, f.vehicle, f.pose
     if st is not None:
-        t.add_row("mission", f"{st.state} {st.mission_id} {st.message}")
+        t.add_row("mission", escape(f"{st.state} {st.mission_id} {st.message}"))
         t.add_row(
             "coverage",
             f"{st.coverage_pct:.1f} %, targets {st.targets_covered}/{st.targets_total}, "
@@ -374,10 +376,10 @@ def pool(args: argparse.Namespace) -> int:
     if not args.json:
         print(f"dry run: starting the sim stack in the pool world ({path}), logs in {logs}", flush=True)
     launcher = stackrun.start_launcher(path, logs)
-    bus: Bus | None = None
+    sim_bus: Bus | None = None
     try:
-        bus = Bus.open(prof.bus, retry_s=30.0)
-        stackrun.wait_services(bus, prof, 120.0, logs)
-        return run_script(bus, prof, path, args, 120.0 if args.wait is None else args.wait)
+        sim_bus = Bus.open(prof.bus, retry_s=30.0)
+        stackrun.wait_services(sim_bus, prof, 120.0, logs)
+        return run_script(sim_bus, prof, path, args, 120.0 if args.wait is None else args.wait)
     finally:
-        stackrun.stop_stack(bus, launcher)
+        stackrun.stop_stack(sim_bus, launcher)
