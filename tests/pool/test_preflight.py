@@ -45,7 +45,9 @@ def test_everything_present_passes() -> None:
     names = [c.name for c in cl.checks]
     for t in CFG.topics:
         assert t in names
-    assert {"vehicle link", "pose valid", "geofence", "depth band", "abort: vehicle hold", "abort: mission"} <= set(names)
+    assert {"vehicle link", "pose valid", "geofence", "depth band", "abort: vehicle hold", "abort: mission"} <= set(
+        names
+    )
 
 
 def test_silent_sonar_refuses() -> None:
