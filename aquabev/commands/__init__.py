@@ -5,6 +5,7 @@ COMMAND_MODULES: list[str] = [
     "dryrun",  # dry-run: the whole loop against the simulator
     "stack",  # up, down
     "operator",  # status, start, abort, pause, resume
+    "mission",  # mission pool: preflight, start, live view, abort
     "recording",  # record, recover, replay
     "view",  # the live view (Foxglove)
     "sim",  # sim <subcommand>: emulators, worlds, datasets
