@@ -1,0 +1,150 @@
+"""Lockstep replay: a recording through the perception and mission cores, no bus, no clock.
+
+Messages go through in log-time order. Perception turns each `camera/image` into a `perception/bev` grid
+(BevCore with the shipped model). The mission side does what `mission/service.py` does with its inputs,
+but with the recording's time: `nav/pose` fills the pose history, each BEV frame is fused as soon as the
+history reaches past its stamp (as the service sees it after perception's latency), `sonar/points` marks
+the sonar layer, and every `publish_hz` period of recorded time the target tracker runs and the maps are
+summarised. Outputs are summaries (grid statistics and block means), small enough to commit as
+references; stamps are strings so the comparison checks them exactly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bus import bev_grid, codec
+from bus.mcap_read import Message, iter_messages
+from mission import convert
+from mission.config import MissionConfig
+from mission.maps import PoseHistory, WorldMaps
+from mission.targets import TargetTracker
+from perception.bev import BevCore, BevModel, stamp_of
+
+REPO = Path(__file__).resolve().parents[2]
+MODEL = REPO / "perception" / "models" / "aquabev_nav.onnx"
+
+
+def block_means(a: np.ndarray, block: int) -> list[list[float]]:
+    """Means over block×block tiles (edges padded by the tile's own cells), rounded for the reference."""
+    h, w = a.shape
+    out = []
+    for i in range(0, h, block):
+        out.append([round(float(a[i : i + block, j : j + block].mean()), 6) for j in range(0, w, block)])
+    return out
+
+
+def field_summary(a: np.ndarray, block: int) -> dict[str, Any]:
+    a = a.astype(np.float64)
+    return {"mean": round(float(a.mean()), 6), "max": round(float(a.max()), 6),
+            "above_half": int((a >= 0.5).sum()), "blocks": block_means(a, block)}
+
+
+def bev_summary(grid: Any) -> dict[str, Any]:
+    """A perception/bev grid as its stamp and, per bus field, statistics and 8×8 block means."""
+    fields = bev_grid.from_foxglove(grid)
+    return {"stamp": str(stamp_of(grid)), **{k: field_summary(fields[k], 8) for k in bev_grid.FIELDS}}
+
+
+def read(path: str | Path) -> list[Message]:
+    return sorted(iter_messages(path), key=lambda m: m.log_time_ns)
+
+
+class Perception:
+    def __init__(self, model: str | Path = MODEL, threads: int = 1):
+        self.core = BevCore(BevModel(model, threads=threads))
+
+    def run(self, msgs: Iterable[Message]) -> list[tuple[int, Any]]:
+        """(log time, perception/bev grid) for every camera/image."""
+        return [(m.log_time_ns, self.core.process(codec.decode(m.topic, m.data)))
+                for m in msgs if m.topic == "camera/image"]
+
+
+class Mission:
+    """The mission's map fusion and targets, fed in recorded order (no planner, no executor)."""
+
+    def __init__(self, cfg: MissionConfig):
+        self.cfg = cfg
+        self.poses = PoseHistory(cfg.maps.pose_max_gap_s, cfg.maps.pose_history_s)
+        self.maps = WorldMaps(cfg.maps)
+        self.tracker = TargetTracker(cfg.targets, self.maps.spec)
+        self.pending: list[Any] = []  # BEV grids waiting for a pose after their stamp
+        self.covered: list[int] = []
+        self.out: dict[str, list[Any]] = {"mission/maps": [], "mission/targets": []}
+
+    def _fuse_ready(self, upto_ns: int | None) -> None:
+        keep = []
+        for g in self.pending:
+            t = g.timestamp.ToNanoseconds()
+            if upto_ns is None or t <= upto_ns:
+                self.maps.add_frame(bev_grid.from_foxglove(g), self.poses.at(t))
+                latest = self.poses.latest()
+                if latest is not None:
+                    p = latest[1]
+                    self.covered += self.tracker.update_coverage(p.x, p.y, self.maps.observed_now)
+            else:
+                keep.append(g)
+        self.pending = keep
+
+    def on_pose(self, m: Message) -> None:
+        msg = codec.decode(m.topic, m.data)
+        self.poses.add(msg.stamp_ns, convert.pose_of(msg))
+        latest = self.poses.latest()
+        if latest is not None:
+            self._fuse_ready(latest[0])
+
+    def on_sonar(self, m: Message) -> None:
+        msg = codec.decode(m.topic, m.data)
+        stamp = msg.timestamp.ToNanoseconds()
+        pose = self.poses.at(stamp) or (self.poses.latest() or (0, None))[1]
+        if pose is None:
+            return
+        x, y, z = convert.sonar_to_world(convert.cloud_xyz(msg), pose, self.cfg.maps.sonar_offset_m)
+        self.maps.add_sonar(stamp, x, y, z, pose.z)
+
+    def publish(self, t_ns: int) -> None:
+        chain = self.tracker.update(self.maps.target)
+        mp = self.maps
+        self.out["mission/maps"].append({
+            "t": str(t_ns), "fused": mp.frames_fused, "skipped": mp.frames_skipped,
+            "explored_m2": round(mp.explored_area_m2(), 3),
+            "obstacle_cells": int(mp.obstacles().sum()),
+            **{k: field_summary(getattr(mp, k), 40) for k in ("structure", "target", "explored", "sonar")},
+        })
+        self.out["mission/targets"].append({
+            "t": str(t_ns),
+            "chain": [{"id": t.id, "x": round(t.x, 4), "y": round(t.y, 4), "cells": t.cells,
+                       "covered": t.covered} for t in chain],
+            "merged": [list(p) for p in self.tracker.merged],
+        })
+
+
+def run(path: str | Path, cfg: MissionConfig, perception: Perception | None = None) -> dict[str, list[Any]]:
+    """The whole lockstep replay of one recording: perception/bev summaries plus mission map and target
+    summaries at every publish period of recorded time."""
+    msgs = read(path)
+    perception = perception or Perception()
+    bevs = perception.run(msgs)
+    events: list[tuple[int, int, Any]] = [(m.log_time_ns, 1, m) for m in msgs if m.topic in ("nav/pose", "sonar/points")]
+    events += [(t, 0, g) for t, g in bevs]  # at the camera frame's log time: perception's output is next
+    events.sort(key=lambda e: (e[0], e[1]))
+    mission = Mission(cfg)
+    period = int(1e9 / cfg.maps.publish_hz)
+    next_pub = msgs[0].log_time_ns + period if msgs else 0
+    for t, kind, item in events:
+        while t >= next_pub:
+            mission.publish(next_pub)
+            next_pub += period
+        if kind == 0:
+            mission.pending.append(item)
+        elif item.topic == "nav/pose":
+            mission.on_pose(item)
+        else:
+            mission.on_sonar(item)
+    mission._fuse_ready(None)
+    mission.publish(next_pub)
+    return {"perception/bev": [bev_summary(g) for _t, g in bevs], **mission.out}
