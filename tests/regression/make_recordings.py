@@ -79,7 +79,8 @@ def drive(bus: Any, seconds: float) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tests.regression.make_recordings", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m tests.regression.make_recordings",
+                                 description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"recording to write (default: {DEFAULT_OUT})")
     ap.add_argument("--seconds", type=float, default=20.0, help="driving time after arming (default: 20)")
     ap.add_argument("--world", default="L-1", help="simulator world (default: L-1)")
