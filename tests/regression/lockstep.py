@@ -123,6 +123,13 @@ class Mission:
         })
 
 
+def sim_mission_config() -> MissionConfig:
+    """The `[mission]` table of the `sim` profile, which made the recording."""
+    from aquabev import profile as profile_mod
+
+    return profile_mod.load("sim").mission or MissionConfig()
+
+
 def run(path: str | Path, cfg: MissionConfig, perception: Perception | None = None) -> dict[str, list[Any]]:
     """The whole lockstep replay of one recording: perception/bev summaries plus mission map and target
     summaries at every publish period of recorded time."""

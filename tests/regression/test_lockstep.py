@@ -8,7 +8,6 @@ from typing import Any
 
 import pytest
 
-from aquabev import profile as profile_mod
 from tests.regression import lockstep
 from tests.regression.compare import Tolerance, check_against_ref, compare_streams
 
@@ -21,7 +20,7 @@ TOL = Tolerance(abs=1e-4, rel=1e-4, ignore=set())
 
 @pytest.fixture(scope="module")
 def out() -> dict[str, list[Any]]:
-    return lockstep.run(RECORDING, profile_mod.load("sim").mission)
+    return lockstep.run(RECORDING, lockstep.sim_mission_config())
 
 
 def test_recording_has_the_stacks_inputs() -> None:
@@ -51,5 +50,5 @@ def test_stamps_follow_input_time(out: dict[str, list[Any]]) -> None:
 
 
 def test_lockstep_is_deterministic(out: dict[str, list[Any]]) -> None:
-    again = lockstep.run(RECORDING, profile_mod.load("sim").mission)
+    again = lockstep.run(RECORDING, lockstep.sim_mission_config())
     assert compare_streams(out, again, Tolerance(abs=0, rel=0, ignore=set())) == []
