@@ -79,12 +79,29 @@ def overrides(opts: DryRunOptions, base: profile_mod.Profile) -> dict[str, Any]:
     return over
 
 
+def compact(rec: Path) -> int:
+    """Rewrite a finished recording chunked and zstd-compressed (the recorder writes it unchunked so that a
+    kill loses at most a quarter second; a run that ended normally can afford the index and compression)."""
+    from bus.mcap_read import recover
+
+    tmp = rec.with_suffix(".compact.mcap")
+    n, _res = recover(rec, tmp)
+    tmp.replace(rec)
+    return n
+
+
 class DryRun:
     def __init__(self, opts: DryRunOptions):
         if opts.frontend not in FRONTENDS:
             raise CliError(f"--frontend: expected one of {', '.join(FRONTENDS)}, found {opts.frontend!r}", 2)
-        if opts.speed <= 0:
-            raise CliError(f"--speed must be positive, found {opts.speed}", 2)
+        if opts.speed < 0:
+            raise CliError(f"--speed must be positive (or 0: as fast as the CPU allows), found {opts.speed}", 2)
+        from sim_shim.worlds import WorldIdError, parse_world_id
+
+        try:
+            parse_world_id(opts.world)
+        except WorldIdError as e:
+            raise CliError(f"--world: {e}", 2) from None
         self.opts = opts
         if opts.isolated:
             os.environ.pop(profile_mod.ENV_ROUTER, None)  # the ports are ours; nothing may move the router
@@ -138,7 +155,7 @@ class DryRun:
             self.say("all services alive; starting the exploration")
             self._start_mission(bus, 60.0)
             t_sim0 = self.sim_ns
-            wall_limit = o.time_limit_s / o.speed * 3 + 120
+            wall_limit = o.time_limit_s / max(o.speed, 0.25) * 3 + 120
             while time.monotonic() - t_wall0 < wall_limit:
                 if launcher.poll() is not None:
                     raise CliError(f"the launcher exited early (see {logs.parent / 'launcher.log'})", 1)
@@ -158,6 +175,7 @@ class DryRun:
 
         rec = o.out_dir / "recording.mcap"
         if rec.exists():
+            result["recording_messages"] = compact(rec)
             write_report(rec, o.out_dir / "report")
         result["recording"] = str(rec)
         result["report"] = str(o.out_dir / "report")
