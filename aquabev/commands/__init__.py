@@ -3,6 +3,7 @@
 COMMAND_MODULES: list[str] = [
     "config",
     "dryrun",  # dry-run: the whole loop against the simulator
+    "bench",  # bench nav: the navigation table
     "stack",  # up, down
     "operator",  # status, start, abort, pause, resume
     "mission",  # mission pool: preflight, start, live view, abort

@@ -1,0 +1,47 @@
+"""`aquabev bench nav`: the paper's closed-loop navigation table on our ten reefs."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from aquabev.navbench import DEFAULT_FRONTENDS, DEFAULT_WORLDS
+
+    p = sub.add_parser("bench", help="closed-loop benchmarks")
+    s = p.add_subparsers(dest="bench_cmd", required=True, metavar="SUBCOMMAND")
+    n = s.add_parser("nav", help="dry runs over worlds × front ends → docs/results/navigation.md and figures")
+    n.add_argument("--worlds", nargs="+", default=DEFAULT_WORLDS, metavar="ID",
+                   help="world ids (default: the ten reefs, L S O K E × seeds 1 2)")
+    n.add_argument("--frontends", nargs="+", default=DEFAULT_FRONTENDS, metavar="NAME",
+                   choices=DEFAULT_FRONTENDS, help="front ends (default: all four)")
+    n.add_argument("--time-limit", type=float, default=240.0, metavar="S", help="mission time limit, simulated s")
+    n.add_argument("--speed", type=float, default=0.0, help="simulation speed cap (default 0: as fast as it can)")
+    n.add_argument("--runs", default="runs/bench-nav", metavar="DIR", help="where each run's folder goes")
+    n.add_argument("--out", default="docs/results", metavar="DIR", help="where the table and figures go")
+    n.set_defaults(func=nav)
+
+
+def nav(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    from aquabev import navbench
+
+    con = Console(stderr=True)
+    runs, out = Path(args.runs), Path(args.out)
+    runs.mkdir(parents=True, exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)
+    total = len(args.worlds) * len(args.frontends)
+    done = [0]
+
+    def progress(res: dict) -> None:
+        done[0] += 1
+        cov = f"{res['coverage_pct']:.1f} %" if "coverage_pct" in res else res.get("error", "")
+        con.print(f"[{done[0]}/{total}] {res['world']} {res['frontend']}: {res['state']} {cov} ({res['wall_s']} s)")
+
+    rows = navbench.run_all(args.worlds, args.frontends, args.time_limit, args.speed, runs, progress)
+    (out / "navigation.md").write_text(navbench.markdown(rows, navbench.command_line(), args.time_limit))
+    figs = navbench.figures(rows, out)
+    con.print(f"wrote {out / 'navigation.md'} and {len(figs)} figures")
+    return 0 if all(r.get("state") != "FAILED" for r in rows) else 1

@@ -1,0 +1,150 @@
+"""`aquabev bench nav`: the paper's closed-loop navigation table on our reefs.
+
+Runs one dry run per (world, front end), then writes `docs/results/navigation.md` (the command, date,
+machine, one row per run and the mean per front end, as the paper's table) and one trajectory figure
+per topology with every front end's path over the true world."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from aquabev.dryrun import DryRun, DryRunOptions
+from aquabev.errors import CliError
+
+DEFAULT_WORLDS = [f"{t}-{s}" for t in "LSOKE" for s in (1, 2)]
+DEFAULT_FRONTENDS = ["aquabev-nav", "aquabev", "depth", "oracle"]
+COLORS = {"aquabev-nav": "tab:blue", "aquabev": "tab:green", "depth": "tab:orange", "oracle": "tab:purple"}
+
+
+def run_all(worlds: list[str], frontends: list[str], time_limit_s: float, speed: float, runs_dir: Path,
+            progress: Any = None) -> list[dict[str, Any]]:
+    rows = []
+    for w in worlds:
+        for f in frontends:
+            out = runs_dir / f"{w}-{f}"
+            t0 = time.monotonic()
+            try:
+                res = DryRun(DryRunOptions(world=w, frontend=f, time_limit_s=time_limit_s, speed=speed, out_dir=out,
+                                           quiet=True, isolated=True)).run()
+            except CliError as e:
+                res = {"world": w, "frontend": f, "state": "FAILED", "error": str(e)}
+            res["run_dir"] = str(out)
+            res["wall_s"] = round(time.monotonic() - t0, 1)
+            rows.append(res)
+            (runs_dir / "results.json").write_text(json.dumps(rows, indent=1))
+            if progress:
+                progress(res)
+    return rows
+
+
+def _mean(rows: list[dict[str, Any]], key: str) -> float:
+    vals = [r[key] for r in rows if r.get("state") in ("DONE", "ABORTED") and key in r]
+    return sum(vals) / len(vals) if vals else float("nan")
+
+
+def markdown(rows: list[dict[str, Any]], command: str, time_limit_s: float) -> str:
+    lines = [
+        "# Closed-loop navigation on our reefs",
+        "",
+        f"Command: `{command}`  ",
+        f"Date: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}  ",
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}  ",
+        f"Mission time limit: {time_limit_s:g} s simulated; offline (non-VLM) planner; metrics as CORAL's "
+        "(see ../shared/docs/coral-and-aquabev.md for our readings).  ",
+        f"Models: {model_digests()}",
+        "",
+        "## Mean per front end",
+        "",
+        "| front end | runs | coverage % | time s | collisions | planner calls | deviations | explored m² |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for f in dict.fromkeys(r["frontend"] for r in rows):
+        fr = [r for r in rows if r["frontend"] == f]
+        ok = [r for r in fr if r.get("state") in ("DONE", "ABORTED")]
+        lines.append(
+            f"| {f} | {len(ok)}/{len(fr)} | {_mean(fr, 'coverage_pct'):.1f} | {_mean(fr, 'time_s'):.0f} |"
+            f" {sum(r.get('collisions', 0) for r in ok)} | {_mean(fr, 'vlm_calls'):.0f} |"
+            f" {_mean(fr, 'deviations'):.1f} | {_mean(fr, 'explored_area_m2'):.1f} |"
+        )
+    lines += ["", "## Every run", "",
+              "| world | front end | state | coverage % | clusters | time s | collisions | planner calls |"
+              " deviations | explored m² | real-time factor |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        if r.get("state") in ("DONE", "ABORTED"):
+            lines.append(
+                f"| {r['world']} | {r['frontend']} | {r['state']} | {r['coverage_pct']:.1f} |"
+                f" {r['targets_covered']}/{r['targets_total']} | {r['time_s']:.0f} | {r['collisions']} |"
+                f" {r['vlm_calls']} | {r['deviations']} | {r['explored_area_m2']:.1f} | {r.get('real_time_factor')} |"
+            )
+        else:
+            lines.append(f"| {r['world']} | {r['frontend']} | {r['state']} | {r.get('error', '')} |"
+                         " | | | | | | |")
+    return "\n".join(lines) + "\n"
+
+
+def figures(rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from aquabev.report import summarize
+    from sim_shim.worlds import make_world
+
+    written = []
+    for topo in dict.fromkeys(r["world"].split("-")[0] for r in rows):
+        world_rows = [r for r in rows if r["world"].startswith(topo + "-")]
+        wid = world_rows[0]["world"]
+        fig, ax = plt.subplots(figsize=(6.5, 6.5))
+        world = make_world(wid)
+        for st in world.structures:
+            for part in st.parts:
+                ax.add_patch(plt.Circle((part.center[1], part.center[0]), part.footprint_radius(), color="0.4",
+                                        alpha=0.6))
+        for tg in world.targets:
+            ax.add_patch(plt.Circle((tg.position[1], tg.position[0]), tg.radius_m, color="tab:red", alpha=0.3))
+        for r in world_rows:
+            if r["world"] != wid or r.get("state") not in ("DONE", "ABORTED"):
+                continue
+            s = summarize(Path(r["run_dir"]) / "recording.mcap")
+            if s["trajectory"]:
+                n = [p[0] for p in s["trajectory"]]
+                e = [p[1] for p in s["trajectory"]]
+                ax.plot(e, n, color=COLORS.get(r["frontend"], "k"), lw=1.4,
+                        label=f"{r['frontend']} ({r['coverage_pct']:.0f} %)")
+        ax.set_aspect("equal")
+        ax.set_title(f"{wid}: trajectories (red: target clusters, grey: structures)")
+        ax.set_xlabel("east (m)")
+        ax.set_ylabel("north (m)")
+        ax.legend(fontsize=8, loc="upper right")
+        p = out_dir / f"navigation_{topo}.png"
+        fig.savefig(p, dpi=100, bbox_inches="tight")
+        plt.close(fig)
+        written.append(p)
+    return written
+
+
+def model_digests() -> str:
+    import hashlib
+
+    from perception.config import PerceptionConfig
+
+    cfg = PerceptionConfig()
+    out = []
+    for name in (cfg.model, cfg.base_model, cfg.depth_model):
+        p = Path(name) if Path(name).is_absolute() else Path(__file__).resolve().parents[1] / name
+        digest = hashlib.sha256(p.read_bytes()).hexdigest()[:12] if p.exists() else "missing"
+        out.append(f"`{Path(name).name}` sha256 {digest}")
+    return ", ".join(out)
+
+
+def command_line() -> str:
+    return "aquabev " + " ".join(shlex.quote(a) for a in sys.argv[1:])
