@@ -20,10 +20,15 @@ def secured(tmp_path, monkeypatch):
     creds = tmp_path / "creds"
     creds.write_text("operator:op-secret\nmission:mission-secret\nviewer:viewer-secret\nvehicle:veh-secret\n")
     monkeypatch.delenv("AQUABEV_ROUTER", raising=False)
-    prof = profile_mod.parse(
-        {"bus": {"router": f"tcp/127.0.0.1:{free_port()}", "auth": {"credentials_file": str(creds)}, "roles": {}}},
-        "test",
+    # The pool profile's own [bus.auth] and [bus.roles], with the test's credentials file and a free port.
+    import tomllib
+
+    pool = tomllib.loads((profile_mod.REPO_CONFIG / "pool.toml").read_text())
+    bus = profile_mod.merge(
+        pool["bus"], {"router": f"tcp/127.0.0.1:{free_port()}", "auth": {"credentials_file": str(creds)}}
     )
+    assert "roles" in bus and bus["auth"]["user"] == "operator"
+    prof = profile_mod.parse({"bus": bus}, "pool.toml (test copy)")
     router = Router(prof.bus)
     opened: list[Bus] = []
 
