@@ -1,0 +1,103 @@
+"""Dry-run benchmark: the real-time factor of the whole closed loop and the CPU use of each process.
+
+    PYTHONPATH=. .venv/bin/python bench/dryrun_cpu.py [--time-limit 90] [--speed 1] [--world L-1]
+
+Runs `aquabev dry-run --isolated` and samples /proc every second for the launcher's children (their
+cumulative user+system CPU time); prints CPU use per process as a share of one core. Results go in
+docs/benchmarks.md."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def procs() -> dict[int, tuple[int, str, float]]:
+    """pid → (ppid, module name, cpu seconds) for every python process."""
+    out = {}
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()
+            cmd = Path(f"/proc/{d}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        name = ""
+        if b"-m" in cmd:
+            i = cmd.index(b"-m")
+            name = cmd[i + 1].decode() if i + 1 < len(cmd) else ""
+        out[int(d)] = (int(stat[1]), name, (int(stat[11]) + int(stat[12])) / TICK)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--time-limit", type=float, default=90)
+    ap.add_argument("--speed", type=float, default=1.0)
+    ap.add_argument("--world", default="L-1")
+    args = ap.parse_args()
+    out = Path(tempfile.mkdtemp()) / "run"
+    cmd = [
+        sys.executable,
+        "-m",
+        "aquabev",
+        "dry-run",
+        "--world",
+        args.world,
+        "--time-limit",
+        str(args.time_limit),
+        "--speed",
+        str(args.speed),
+        "--isolated",
+        "--json",
+        "--out",
+        str(out),
+    ]
+    p = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
+    cpu: dict[str, float] = {}
+    first: dict[int, float] = {}
+    stop = threading.Event()
+
+    def sample() -> None:
+        while not stop.is_set():
+            table = procs()
+            launchers = {pid for pid, (pp, name, _c) in table.items() if pp == p.pid and name == "aquabev"}
+            for pid, (pp, name, c) in table.items():
+                if pp in launchers or pid in launchers:
+                    key = name if pp in launchers else "launcher (router)"
+                    first.setdefault(pid, c)
+                    cpu[f"{key}#{pid}"] = c - first[pid]
+            stop.wait(1.0)
+
+    t0 = time.monotonic()
+    th = threading.Thread(target=sample, daemon=True)
+    th.start()
+    stdout, _ = p.communicate()
+    stop.set()
+    wall = time.monotonic() - t0
+    res = json.loads(stdout)
+    print(
+        f"world {args.world}, time limit {args.time_limit:g} s, speed cap {args.speed:g}: mission {res['state']},"
+        f" sim {res['sim_s']} s in {res['wall_s']} s of mission wall time: real-time factor {res['real_time_factor']}"
+    )
+    by_name: dict[str, float] = {}
+    for k, v in cpu.items():
+        by_name[k.split("#")[0]] = by_name.get(k.split("#")[0], 0.0) + v
+    print(f"CPU over the whole command ({wall:.0f} s wall, incl. start and stop), % of one core:")
+    for name, c in sorted(by_name.items(), key=lambda kv: -kv[1]):
+        print(f"  {name:<22} {100 * c / wall:5.1f} %")
+
+
+if __name__ == "__main__":
+    main()
