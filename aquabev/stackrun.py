@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from aquabev.errors import CliError
 from aquabev.profile import ENV_ROUTER, Profile
@@ -59,3 +60,21 @@ def stop_stack(bus: Bus | None, launcher: subprocess.Popen[bytes], wait_s: float
     except subprocess.TimeoutExpired:
         launcher.kill()
         launcher.wait()
+
+
+def mission_metrics(st: Any) -> dict[str, Any]:
+    """CORAL's metrics from a MissionStatus (empty without one)."""
+    if st is None:
+        return {}
+    return {
+        "state": st.state,
+        "mission_id": st.mission_id,
+        "coverage_pct": st.coverage_pct,
+        "targets_covered": st.targets_covered,
+        "targets_total": st.targets_total,
+        "time_s": st.elapsed_s,
+        "collisions": st.collisions,
+        "vlm_calls": st.vlm_calls,
+        "deviations": st.deviations,
+        "explored_area_m2": st.explored_area_m2,
+    }

@@ -234,20 +234,9 @@ def live_table(f: Follower, started: float) -> Any:
 
 
 def metrics(st: Any) -> dict[str, Any]:
-    if st is None:
-        return {}
-    return {
-        "state": st.state,
-        "mission_id": st.mission_id,
-        "coverage_pct": st.coverage_pct,
-        "targets_covered": st.targets_covered,
-        "targets_total": st.targets_total,
-        "time_s": st.elapsed_s,
-        "collisions": st.collisions,
-        "vlm_calls": st.vlm_calls,
-        "deviations": st.deviations,
-        "explored_area_m2": st.explored_area_m2,
-    }
+    from aquabev import stackrun
+
+    return stackrun.mission_metrics(st)
 
 
 def follow(bus: Any, prof: Any, f: Follower, mission_id: str, limit_s: float, live: bool) -> str:
