@@ -99,12 +99,14 @@ class Camera:
         uu, vv = np.meshgrid(u, v)
         self.ray_scale = np.sqrt(1 + uu**2 + vv**2).astype(np.float32)  # range = z · ray_scale
 
-    def _render(self, data: mujoco.MjData, segment: bool) -> None:
+    def _render(self, data: mujoco.MjData | None, segment: bool) -> None:
+        """One pass; data None re-renders the scene of the previous pass (same state, no scene update)."""
         self.gl.make_current()
         self.scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = int(segment)
         self.scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = int(segment)
-        mujoco.mjv_updateScene(self.model, data, self.opt, self.pert, self.mjcam, mujoco.mjtCatBit.mjCAT_ALL,
-                               self.scene)
+        if data is not None:
+            mujoco.mjv_updateScene(self.model, data, self.opt, self.pert, self.mjcam, mujoco.mjtCatBit.mjCAT_ALL,
+                                   self.scene)
         mujoco.mjr_render(self.viewport, self.scene, self.ctx)
         mujoco.mjr_readPixels(self._rgb, None if segment else self._depth, self.viewport, self.ctx)
 
@@ -117,8 +119,9 @@ class Camera:
         depth = np.where(zbuf >= 1.0 - 1e-7, np.inf, depth).astype(np.float32)
         return rgb, depth
 
-    def render_segmentation(self, data: mujoco.MjData) -> np.ndarray:
-        """Class id per pixel (0 water, 1 seabed, 2 structure, 3 target), uint8 H×W."""
+    def render_segmentation(self, data: mujoco.MjData | None) -> np.ndarray:
+        """Class id per pixel (0 water, 1 seabed, 2 structure, 3 target), uint8 H×W. With data None, of the scene
+        the last `render` built (the same instant: its scene update is reused)."""
         self._render(data, segment=True)
         img = np.flipud(self._rgb).astype(np.int64)
         seg = img[..., 0] + img[..., 1] * 256 + img[..., 2] * 65536 - 1  # index into scene.geoms, -1 none

@@ -40,6 +40,9 @@ class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     # "HOST:PORT": the Sonar 3D-15 emulator runs inside the simulator, serving its HTTP API there and sending
     # RIP2 packets of the simulator's ray-cast images (then the standalone `sonar3d15` process must not run).
     sonar_emulator: str = ""
+    # Ground-truth images: `sim/depth` and `sim/segmentation` for every camera frame, with camera/image's stamp
+    # (the depth of the frame's own render; segmentation costs one more render pass per frame).
+    truth_images: bool = False
 
     def __post_init__(self) -> None:
         for name in ("camera_rate_hz", "physics_dt_s", "truth_rate_hz", "clock_rate_hz"):

@@ -1,6 +1,8 @@
 """The simulator service (`python -m sim_shim`): steps the MuJoCo world, owns simulated time and drives
-`sim/clock`, publishes `camera/image` (JPEG) and `camera/calibration` at the profile's rate, `sim/truth`, and
-casts the sonar rays for the Sonar 3D-15 emulator. Paced by the `[sim].speed` cap (0 = as fast as it can)."""
+`sim/clock`, publishes `camera/image` (JPEG) and `camera/calibration` at the profile's rate, `sim/truth`,
+`sim/world_maps` (latched, at start), with `[sim].truth_images` also `sim/depth` and `sim/segmentation` of every
+camera frame (camera/image's stamp), and casts the sonar rays for the Sonar 3D-15 emulator.
+Paced by the `[sim].speed` cap (0 = as fast as it can)."""
 
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ from bus.service import Service
 from bus.session import Bus
 from sim_shim.config import SimConfig
 from sim_shim.simulator import Simulator
+from sim_shim.truth_msgs import depth_image, segmentation_image, world_maps_grid
 
 CommandSource = Callable[[int, Simulator], "np.ndarray | None"]  # (sim ns, sim) → 6-axis command, or None
 
@@ -91,9 +94,10 @@ class SimService(Service):
     def on_start(self) -> None:
         self._wall0, self._sim0 = time.monotonic_ns(), self.sim.t_ns
         self.publish("camera/calibration", calibration(self.sim.t_ns, self.cfg))
+        self.publish("sim/world_maps", world_maps_grid(self.sim.t_ns, self.sim.world))
         self.log("info", f"world {self.sim.world.id}: {len(self.sim.world.structures)} structures, "
                          f"{len(self.sim.world.targets)} target clusters; speed cap {self.cfg.speed:g}; "
-                         f"autopilot {self.cfg.autopilot}")
+                         f"autopilot {self.cfg.autopilot}; truth images {'on' if self.cfg.truth_images else 'off'}")
 
     def tick(self) -> None:
         """One clock tick of simulated time: physics, then whatever sensors are due, then pacing."""
@@ -108,7 +112,10 @@ class SimService(Service):
         speed = self.cfg.speed
         self.publish("sim/clock", messages.SimClock(stamp_ns=t, wall_ns=time.time_ns(), speed=speed or 0.0))
         if self._due("camera", self.cfg.camera_rate_hz):
-            rgb, _depth = self.sim.render_rgb()
+            rgb, depth = self.sim.render_rgb()
+            if self.cfg.truth_images:  # before camera/image, so a consumer pairing on its stamp has them
+                self.publish("sim/depth", depth_image(t, depth))
+                self.publish("sim/segmentation", segmentation_image(t, self.sim.render_segmentation(reuse_scene=True)))
             self.publish("camera/image", compressed_image(t, jpeg(rgb, self.cfg.jpeg_quality)))
             self.sim.update_coverage()
             self.frames += 1

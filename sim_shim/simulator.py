@@ -90,10 +90,12 @@ class Simulator:
         lamp = cam_mod.lamp_falloff(rng_m, 1.0 / self.camera.ray_scale) if self.config.lights else None
         return cam_mod.form_image(rgb, rng_m, self.water, lamp, 0.01, self.rng), depth
 
-    def render_segmentation(self) -> np.ndarray:
+    def render_segmentation(self, reuse_scene: bool = False) -> np.ndarray:
+        """Segmentation of the camera now; reuse_scene: of the scene the last render_rgb built (same instant,
+        cheaper: no scene update)."""
         assert self.camera is not None
         with self.lock:
-            return self.camera.render_segmentation(self.data)
+            return self.camera.render_segmentation(None if reuse_scene else self.data)
 
     def cast_sonar(self) -> sonar_rays.SonarImage:
         with self.lock:
