@@ -46,6 +46,14 @@ def core(world: str, seconds: float) -> None:
     print(f"world {world}, camera {cfg.camera_width}x{cfg.camera_height}, physics dt {cfg.physics_dt_s * 1e3:g} ms")
     print(f"render RGB+depth     {1e3 * timed(lambda: cam.render(sim.data), 30):7.1f} ms/frame")
     print(f"render segmentation  {1e3 * timed(lambda: cam.render_segmentation(sim.data), 30):7.1f} ms/frame")
+    from sim_shim.truth_msgs import depth_image, segmentation_image
+
+    seg = cam.render_segmentation(sim.data)
+    def encode() -> None:
+        depth_image(0, depth).SerializeToString()
+        segmentation_image(0, seg).SerializeToString()
+
+    print(f"truth images encode  {1e3 * timed(encode, 30):7.1f} ms/frame")
     from sim_shim.camera import form_image
 
     rng_m = cam.range_of(depth)
@@ -81,7 +89,10 @@ def core(world: str, seconds: float) -> None:
     sim.close()
 
 
-def service(world: str, seconds: float) -> None:
+def service(world: str, seconds: float, truth_images: bool) -> None:
+    import tempfile
+
+    from aquabev import profile as profile_mod
     from bus.config import BusConfig
     from bus.session import Bus
     from tests.conftest import child_env, free_port
@@ -105,8 +116,11 @@ def service(world: str, seconds: float) -> None:
 
     bus.subscribe("sim/clock", on_clock)
     bus.subscribe("camera/image", on_image)
-    proc = subprocess.Popen([sys.executable, "-m", "sim_shim", "--world", world, "--speed", "0",
-                             "--autopilot", "none"], cwd=REPO,
+    prof = Path(tempfile.mkdtemp()) / "bench.toml"  # the sim profile, its embedded sonar emulator on a free port
+    profile_mod.derive("sim", {"sim": {"truth_images": truth_images,
+                                       "sonar_emulator": f"127.0.0.1:{free_port()}"}}, prof)
+    proc = subprocess.Popen([sys.executable, "-m", "sim_shim", "--profile", str(prof), "--world", world,
+                             "--speed", "0", "--autopilot", "none"], cwd=REPO,
                             env=child_env(ep), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         while True:
@@ -121,7 +135,8 @@ def service(world: str, seconds: float) -> None:
         with lock:
             s1, w1 = stamps[-1]
         rtf = (s1 - s0) / 1e9 / (w1 - w0)
-        print(f"service real-time factor {rtf:5.2f}x over {w1 - w0:.1f} s wall; "
+        print(f"service real-time factor {rtf:5.2f}x over {w1 - w0:.1f} s wall, truth images "
+              f"{'on' if truth_images else 'off'}; "
               f"camera/image {(frames[0] - f0) / (w1 - w0):.1f} frames/s wall")
     finally:
         proc.terminate()
@@ -139,7 +154,8 @@ def main() -> None:
     a = ap.parse_args()
     core(a.world, a.seconds)
     if not a.no_service:
-        service(a.world, a.seconds)
+        service(a.world, a.seconds, truth_images=False)
+        service(a.world, a.seconds, truth_images=True)
 
 
 if __name__ == "__main__":

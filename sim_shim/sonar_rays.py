@@ -8,6 +8,7 @@ Sonar 3D-15 emulator (sim_shim/sonar3d15/provider.py's RangeImageProvider protoc
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 from dataclasses import dataclass
@@ -48,12 +49,15 @@ class SonarImage:
     mode: str
 
 
+@functools.lru_cache(maxsize=4)
 def ray_directions(mode: SonarMode) -> np.ndarray:
-    """(64, 256, 3) unit vectors in the sonar frame (x forward, y right, z down)."""
+    """(64, 256, 3) unit vectors in the sonar frame (x forward, y right, z down); cached (read-only)."""
     yaw = np.radians(np.arange(WIDTH) / (WIDTH - 1) * mode.fov_h_deg - mode.fov_h_deg / 2)
     pitch = np.radians(np.arange(HEIGHT) / (HEIGHT - 1) * mode.fov_v_deg - mode.fov_v_deg / 2)
     p, y = np.meshgrid(pitch, yaw, indexing="ij")
-    return np.stack([np.cos(p) * np.cos(y), np.cos(p) * np.sin(y), -np.sin(p)], axis=-1)
+    out = np.stack([np.cos(p) * np.cos(y), np.cos(p) * np.sin(y), -np.sin(p)], axis=-1)
+    out.flags.writeable = False
+    return out
 
 
 def cast(model: mujoco.MjModel, data: mujoco.MjData, origin_ned: np.ndarray, r_sonar_to_ned: np.ndarray,

@@ -177,14 +177,22 @@ class MuJoCoVehicle:
         self.data.qpos[self.qadr + 3:self.qadr + 7] = quat_ned_to_mj(q_xyzw)
 
     def _apply_hydrodynamics(self) -> None:
+        """Damping in the body frame and buoyancy at the centre of buoyancy, as forces on the body. Written out
+        (no np.cross/concatenate) because it runs every physics step: the same arithmetic, a third of the time."""
         d = self.data
         rot = d.xmat[self.body].reshape(3, 3)  # body FLU → world NWU
         v_body = rot.T @ d.qvel[self.vadr:self.vadr + 3]
         w_body = d.qvel[self.vadr + 3:self.vadr + 6]
-        nu = np.concatenate([v_body, w_body])
-        tau = -(LIN_DAMP + QUAD_DAMP * np.abs(nu)) * nu  # diagonal: the same in FLU and FRD
-        weight = MASS_KG * GRAVITY
-        f_buoy = np.array([0.0, 0.0, weight * (1 + BUOYANCY_EXCESS)])
-        r_cob = rot @ np.array([0.0, 0.0, COB_ABOVE_COM_M])
-        d.xfrc_applied[self.body, :3] = rot @ tau[:3] + f_buoy
-        d.xfrc_applied[self.body, 3:] = rot @ tau[3:] + np.cross(r_cob, f_buoy)
+        tau_v = -(_LIN_V + _QUAD_V * np.abs(v_body)) * v_body  # diagonal: the same in FLU and FRD
+        tau_w = -(_LIN_W + _QUAD_W * np.abs(w_body)) * w_body
+        f = rot @ tau_v
+        f[2] += _F_BUOY  # buoyancy up (NWU z)
+        m = rot @ tau_w
+        m[0] += rot[1, 2] * COB_ABOVE_COM_M * _F_BUOY  # r_cob × (0, 0, F), r_cob = rot · (0, 0, COB)
+        m[1] -= rot[0, 2] * COB_ABOVE_COM_M * _F_BUOY
+        d.xfrc_applied[self.body, :3] = f
+        d.xfrc_applied[self.body, 3:] = m
+
+
+_LIN_V, _LIN_W, _QUAD_V, _QUAD_W = LIN_DAMP[:3], LIN_DAMP[3:], QUAD_DAMP[:3], QUAD_DAMP[3:]
+_F_BUOY = MASS_KG * GRAVITY * (1 + BUOYANCY_EXCESS)
