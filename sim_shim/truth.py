@@ -31,7 +31,9 @@ from sim_shim.worlds.surface import world_points
 SURFACE_SPACING_M = 0.04  # structure surface sampling for the geometry labels
 SURFACE_TOL_M = 0.01
 TARGET_SUB = 4  # top-surface samples per cell side near targets (2 elsewhere)
-GRAZING_COS = 0.2  # a surface seen this edge-on covers no pixel: not seen (silhouette slivers)
+GRAZING_COS = 0.1
+# a surface seen this edge-on covers no pixel: not seen (silhouette slivers)
+MIN_AREA_M2 = 0.0005  # a cell is labelled when its visible area of the field exceeds this (5 % of a cell)
 
 
 def camera_pose(model: mujoco.MjModel, data: mujoco.MjData, cam_id: int) -> tuple[np.ndarray, np.ndarray]:
@@ -49,24 +51,42 @@ def _yaw_of(r_opt_to_ned: np.ndarray) -> float:
     return math.atan2(fwd[1], fwd[0])
 
 
-def _mark(grid: BevGrid, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    out = np.zeros(grid.shape, np.uint8)
+def _area(grid: BevGrid, x: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Summed sample areas (m²) per cell of the samples at bev (x, y)."""
     row, col, ok = grid.cell_of(x, y)
-    out[row[ok], col[ok]] = 1
-    return out
+    n = grid.rows * grid.cols
+    return np.bincount(row[ok] * grid.cols + col[ok], weights=w[ok], minlength=n).reshape(grid.shape)
 
 
-def labels_from_renders(depth: np.ndarray, seg: np.ndarray, fx: float, fy: float, cx: float, cy: float,
-                        cam_pos: np.ndarray, r_opt: np.ndarray, grid: BevGrid = DEFAULT_GRID) -> dict[str, np.ndarray]:
+def _areas(grid: BevGrid, x: np.ndarray, y: np.ndarray, cls: np.ndarray, w: np.ndarray) -> dict[str, np.ndarray]:
+    """Visible surface area per cell: of structure, of target, of any surface (observability)."""
+    return {"structure": _area(grid, x[cls == SEG_STRUCTURE], y[cls == SEG_STRUCTURE], w[cls == SEG_STRUCTURE]),
+            "target": _area(grid, x[cls == SEG_TARGET], y[cls == SEG_TARGET], w[cls == SEG_TARGET]),
+            "observability": _area(grid, x, y, w)}
+
+
+def threshold(areas: dict[str, np.ndarray], min_area_m2: float | None = None) -> dict[str, np.ndarray]:
+    """Labels from visible areas: a cell is set when its visible area of the field passes min_area_m2 (the same
+    rule for both methods); None: MIN_AREA_M2."""
+    a = MIN_AREA_M2 if min_area_m2 is None else min_area_m2
+    return {f: (v > a).astype(np.uint8) for f, v in areas.items()}
+
+
+def render_areas(depth: np.ndarray, seg: np.ndarray, fx: float, fy: float, cx: float, cy: float,
+                 cam_pos: np.ndarray, r_opt: np.ndarray, grid: BevGrid = DEFAULT_GRID) -> dict[str, np.ndarray]:
+    """Visible surface area per cell and field from the depth and segmentation renders alone."""
     h, w = depth.shape
     u = np.arange(w) + 0.5
     v = np.arange(h) + 0.5
     uu, vv = np.meshgrid(u, v)
     z = np.where(np.isfinite(depth), depth, np.nan)
-    pts = np.stack([(uu - cx) / fx * z, (vv - cy) / fy * z, z], axis=-1) @ r_opt.T + cam_pos  # NED
+    ray = np.stack([(uu - cx) / fx, (vv - cy) / fy, np.ones_like(uu)], axis=-1)
+    pts = (ray * z[..., None]) @ r_opt.T + cam_pos  # NED
     cls = np.where(np.isfinite(depth), seg, 0)
-    samples = [(pts.reshape(-1, 3), cls.reshape(-1))]
-    for axis in (0, 1):  # footprints: between neighbours on the same surface
+    # each pixel's area on the surface, with the normal from the neighbouring pixels on the same surface (none
+    # known: seen face on)
+    links = []
+    for axis in (0, 1):
         a = pts[:-1] if axis == 0 else pts[:, :-1]
         b = pts[1:] if axis == 0 else pts[:, 1:]
         ca = cls[:-1] if axis == 0 else cls[:, :-1]
@@ -74,20 +94,65 @@ def labels_from_renders(depth: np.ndarray, seg: np.ndarray, fx: float, fy: float
         za = z[:-1] if axis == 0 else z[:, :-1]
         zb = z[1:] if axis == 0 else z[:, 1:]
         same = (ca == cb) & (ca > 0) & (np.abs(za - zb) < 0.08 * np.fmin(za, zb) + 0.03)
+        pad = ((0, 1), (0, 0)) if axis == 0 else ((0, 0), (0, 1))
+        links.append((a, b, ca, same, np.pad(same, pad), np.pad(b - a, pad + ((0, 0),))))
+    (_, _, _, _, same_v, d_v), (_, _, _, _, same_h, d_h) = links
+    nrm = np.cross(d_h, d_v)
+    ok_n = same_v & same_h
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = np.abs(np.einsum("ijk,ijk->ij", nrm, ray @ r_opt.T)) / (
+            np.linalg.norm(nrm, axis=-1) * np.linalg.norm(ray, axis=-1))
+    cos = np.where(ok_n & np.isfinite(cos), cos, 1.0)
+    # (z/fx)(z/fy) on a plane facing the image plane; cos θ / cos i on any other (θ the ray's off-axis angle)
+    cos_off = 1.0 / np.linalg.norm(ray, axis=-1)
+    area = np.where(np.isfinite(z), z, 0.0) ** 2 / (fx * fy) * cos_off / np.maximum(cos, GRAZING_COS)
+    area = np.where((cls == SEG_STRUCTURE) & (cos < GRAZING_COS), 0.0, area)  # as the geometry: edge-on, unseen
+    # samples: the pixel centre and, towards each same-surface neighbour (right, down), points at ¼, ½, ¾; the
+    # pixel's area is shared among its samples (a link's share stays at the centre where there is none)
+    n_links = same_v.astype(int) + same_h.astype(int)
+    samples = [(pts.reshape(-1, 3), cls.reshape(-1), (area * (1 + 3 * (2 - n_links)) / 7).reshape(-1))]
+    for a, b, ca, same, _, _ in links:
+        wa = (area[:-1] if a.shape[0] == h - 1 else area[:, :-1])[same] / 7
         for t in (0.25, 0.5, 0.75):
-            p = a[same] * (1 - t) + b[same] * t
-            samples.append((p, ca[same]))
+            samples.append((a[same] * (1 - t) + b[same] * t, ca[same], wa))
+    # at a class or depth boundary the surface ends between the two pixel centres (at the midpoint on average):
+    # extend the pixel's own surface towards that neighbour by ¼ and ½ pixel, along the step to its neighbour on
+    # the other side when that one is on the same surface, else at its own depth
+    fin = np.isfinite(z) & (cls > 0)
+    for axis, same in ((0, same_v), (1, same_h)):
+        fwd = same  # link pixel → next pixel along axis
+        bwd = np.roll(same, 1, axis=axis)  # link previous pixel → pixel
+        if axis == 0:
+            bwd[0] = False
+        else:
+            bwd[:, 0] = False
+        step = np.roll(pts, -1, axis=axis) - pts  # towards next
+        back = pts - np.roll(pts, 1, axis=axis)  # from previous
+        for sign, linked, own_other, opp in ((1, fwd, bwd, back), (-1, bwd, fwd, step)):
+            edge = fin & ~linked
+            sub = ray.copy()
+            if axis == 0:
+                sub[..., 1] += sign * 0.5 / fy
+            else:
+                sub[..., 0] += sign * 0.5 / fx
+            flat = (sub * z[..., None]) @ r_opt.T + cam_pos - pts  # half a pixel at the pixel's own depth
+            g = np.where(own_other[..., None], sign * opp * 0.5, flat)
+            for t in (0.5, 1.0):  # ¼ and ½ pixel
+                samples.append((pts[edge] + t * g[edge], cls[edge], area[edge] / 7))
     p = np.concatenate([s[0] for s in samples])
     c = np.concatenate([s[1] for s in samples])
-    good = c > 0
-    p, c = p[good], c[good]
+    wt = np.concatenate([s[2] for s in samples])
+    good = (c > 0) & np.isfinite(p).all(axis=1)
+    p, c, wt = p[good], c[good], wt[good]
     yaw = _yaw_of(r_opt)
     x, y = frames.world_to_bev(p[:, 0], p[:, 1], float(cam_pos[0]), float(cam_pos[1]), yaw)
-    return {
-        "structure": _mark(grid, x[c == SEG_STRUCTURE], y[c == SEG_STRUCTURE]),
-        "target": _mark(grid, x[c == SEG_TARGET], y[c == SEG_TARGET]),
-        "observability": _mark(grid, x, y),
-    }
+    return _areas(grid, x, y, c, wt)
+
+
+def labels_from_renders(depth: np.ndarray, seg: np.ndarray, fx: float, fy: float, cx: float, cy: float,
+                        cam_pos: np.ndarray, r_opt: np.ndarray, grid: BevGrid = DEFAULT_GRID,
+                        min_area_m2: float | None = None) -> dict[str, np.ndarray]:
+    return threshold(render_areas(depth, seg, fx, fy, cx, cy, cam_pos, r_opt, grid), min_area_m2)
 
 
 class GeometryLabeler:
@@ -101,6 +166,7 @@ class GeometryLabeler:
         self.all_parts = [p for s in world.structures for p in s.parts] + [p for t in world.targets for p in t.parts]
         pts = [world_points(p, SURFACE_SPACING_M) for s in world.structures for p in s.parts]
         self.struct_pts = np.concatenate(pts) if pts else np.zeros((0, 3))
+        self.struct_w = np.full(len(self.struct_pts), SURFACE_SPACING_M**2)  # the sampling's area per point
         self.group = np.array([1, 1, 1, 0, 1, 1], np.uint8)  # group 3 is the vehicle
 
     def target_zone(self, n: np.ndarray, e: np.ndarray) -> np.ndarray:
@@ -127,7 +193,12 @@ class GeometryLabeler:
         return n, e
 
     def labels(self, data: mujoco.MjData, cam_pos: np.ndarray, r_opt: np.ndarray, fx: float, fy: float,
-               width: int, height: int) -> dict[str, np.ndarray]:
+               width: int, height: int, min_area_m2: float | None = None) -> dict[str, np.ndarray]:
+        return threshold(self.areas(data, cam_pos, r_opt, fx, fy, width, height), min_area_m2)
+
+    def areas(self, data: mujoco.MjData, cam_pos: np.ndarray, r_opt: np.ndarray, fx: float, fy: float,
+              width: int, height: int) -> dict[str, np.ndarray]:
+        """Visible surface area per cell and field from the world geometry and ray casting alone."""
         g = self.grid
         yaw = _yaw_of(r_opt)
         n, e = self._cell_samples(cam_pos, yaw, self.sub, None)
@@ -135,6 +206,10 @@ class GeometryLabeler:
             n2, e2 = self._cell_samples(cam_pos, yaw, TARGET_SUB, self.target_zone)
             coarse = ~self.target_zone(n, e)
             n, e = np.concatenate([n[coarse], n2]), np.concatenate([e[coarse], e2])
+            top_w = np.concatenate([np.full(int(coarse.sum()), (g.cell_m / self.sub) ** 2),
+                                    np.full(len(n2), (g.cell_m / TARGET_SUB) ** 2)])
+        else:
+            top_w = np.full(len(n), (g.cell_m / self.sub) ** 2)
         d = self.world.seabed.depth_at(n, e)
         for p in self.all_parts:  # the analytic top surface: seabed, targets and structures, the highest
             d = np.minimum(d, p.top_at(n, e))
@@ -147,6 +222,7 @@ class GeometryLabeler:
         kinds.append(np.ones(int(near.sum()), np.int8))
         aim = np.concatenate(aims)
         kind = np.concatenate(kinds)
+        weight = np.concatenate([top_w, self.struct_w[near]])
         rel = aim - cam_pos
         # frustum: project into the image
         opt = rel @ r_opt  # NED → optical
@@ -155,7 +231,7 @@ class GeometryLabeler:
             u = opt[:, 0] / zc * fx + width / 2
             v = opt[:, 1] / zc * fy + height / 2
         in_view = (zc > 0.05) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
-        aim, kind, rel = aim[in_view], kind[in_view], rel[in_view]
+        aim, kind, rel, weight = aim[in_view], kind[in_view], rel[in_view], weight[in_view]
         dist_aim = np.linalg.norm(rel, axis=1)
         vec = ned_to_mj(rel / dist_aim[:, None])
         nray = len(vec)
@@ -178,13 +254,11 @@ class GeometryLabeler:
         top_vis = (kind == 0) & hit & (cls > 0) & hok & aok & (hr == ar) & (hc == ac)
         surf_vis = (kind == 1) & hit & (cls == SEG_STRUCTURE) & (dist >= dist_aim - SURFACE_TOL_M) & facing
         vis = top_vis | surf_vis
-        sx, sy = ax[vis], ay[vis]
-        vc = cls[vis]
-        return {
-            "structure": _mark(g, sx[vc == SEG_STRUCTURE], sy[vc == SEG_STRUCTURE]),
-            "target": _mark(g, sx[vc == SEG_TARGET], sy[vc == SEG_TARGET]),
-            "observability": _mark(g, sx, sy),
-        }
+        out = _areas(g, ax[vis], ay[vis], cls[vis], weight[vis])
+        # structure area from the structure surface points alone (top aims on a structure would count it twice)
+        sv = surf_vis
+        out["structure"] = _area(g, ax[sv], ay[sv], weight[sv])
+        return out
 
 
 def iou(a: np.ndarray, b: np.ndarray) -> tuple[int, int]:

@@ -8,11 +8,11 @@ from sim_shim import trajectories, truth
 from sim_shim.config import SimConfig
 from sim_shim.simulator import Simulator
 
-# The issue asks for > 0.95 on every field. Observability meets it (≈0.98); target (≈0.90) and structure
-# (≈0.87) do not yet: the two methods sample the visible surface differently at object edges (pixel
-# centres vs points on the surfaces), and small objects are mostly edge. These floors guard what is achieved;
-# see docs/sim.md "Label agreement".
-FLOORS = {"observability": 0.95, "target": 0.87, "structure": 0.83}
+# The issue asks for > 0.95 on every field. Observability meets it (0.988); target (0.922) and structure
+# (0.871) do not yet: every disagreeing cell is an edge cell next to agreed ones, and structure agreement hangs
+# on how edge-on silhouettes of curved parts are judged. These floors guard what is achieved; see docs/sim.md
+# "Label agreement".
+FLOORS = {"observability": 0.95, "target": 0.90, "structure": 0.85}
 
 
 def test_label_agreement_on_a_short_trajectory() -> None:
@@ -38,6 +38,32 @@ def test_label_agreement_on_a_short_trajectory() -> None:
     agree = truth.agreement(pairs)
     for field, value in agree.items():
         assert value > FLOORS[field], (field, agree)
+
+
+def test_area_threshold_is_one_rule_for_both() -> None:
+    """A cell is labelled when the visible area of its field exceeds MIN_AREA_M2, whichever method measured it."""
+    a = {f: np.zeros((4, 4)) for f in ("structure", "target", "observability")}
+    a["target"][1, 1] = truth.MIN_AREA_M2 * 0.99  # a sliver: below the rule
+    a["target"][2, 2] = truth.MIN_AREA_M2 * 1.01
+    lab = truth.threshold(a)
+    assert lab["target"][2, 2] == 1 and lab["target"][1, 1] == 0 and lab["target"].sum() == 1
+    assert truth.threshold(a, 0.0)["target"].sum() == 2
+
+
+def test_render_labels_extend_to_the_boundary() -> None:
+    """A flat seabed seen from above: the render's samples cover cells up to the image edge's footprint."""
+    from bus.bev_grid import DEFAULT_GRID
+
+    w, h, f = 64, 48, 40.0
+    depth = np.full((h, w), 2.0, np.float32)
+    seg = np.ones((h, w), np.uint8)
+    seg[:, 32:] = 3  # right half a target
+    r = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # optical z → north, x → east, y → down
+    areas = truth.render_areas(depth, seg, f, f, w / 2, h / 2, np.zeros(3), r, DEFAULT_GRID)
+    # all pixel areas are counted once: z²/(fx fy) per pixel, the boundary half pixels on top (≤ 1 pixel per row)
+    total = float(areas["observability"].sum())
+    assert w * h * 4 / f**2 * 0.999 <= total <= (w * h + 2 * h + 2 * w + 2 * h) * 4 / f**2
+    assert areas["target"].sum() > 0 and areas["structure"].sum() == 0
 
 
 def test_agreement_detects_disagreement() -> None:
