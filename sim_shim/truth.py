@@ -1,17 +1,18 @@
 """Ground truth: per-frame BEV labels two independent ways, their agreement, true world maps, and SimTruth.
 
-Labels live on bus/bev_grid.py's grid in the `bev` frame (camera position, camera heading, horizontal).
-A cell is *observed* when a visible surface point (seabed, structure or target) of the world lies in it; it is
-*structure* / *target* when such a visible point belongs to that class.
+Labels live on bus/bev_grid.py's grid in the `bev` frame (camera position, camera heading, horizontal). Both
+methods measure the visible surface area per cell and class; one rule (`threshold`: area > MIN_AREA_M2) then
+labels a cell *structure* / *target* (visible area of that class) and *observed* (of any surface).
 
-- From the renders: every depth pixel is lifted to 3-D with the intrinsics and the camera pose, classified by
-  the segmentation render; each pixel also covers the surface between it and its same-class neighbours
-  (its footprint), sampled at quarter steps, so far cells are not missed between pixel rows.
-- From the geometry: aim points on the analytic top surface of every cell (2×2 per cell: seabed, target tops,
-  structure tops) and points every 4 cm on each structure's surface are tested by MuJoCo ray casting
-  (mj_multiRay) from the camera. A top-surface aim is seen if the first hit lies in its cell; a structure
-  surface point if the ray reaches it and meets the surface less edge-on than GRAZING_COS; points outside the
-  camera frustum are not seen. Classes come from the hit geom, never from the renders.
+- From the renders (`render_areas`): every depth pixel is lifted to 3-D with the intrinsics and the camera pose,
+  classified by the segmentation render, and carries its area on the surface; samples between it and its
+  same-class neighbours (¼, ½, ¾) share it, and at class or depth edges the pixel extends half a pixel.
+- From the geometry (`GeometryLabeler.areas`): aim points on the analytic top surface of every cell (2×2 per
+  cell, 4×4 near targets: seabed, target tops, structure tops) and points every 4 cm on each structure's surface
+  are tested by MuJoCo ray casting (mj_multiRay) from the camera. A top-surface aim is seen if the first hit
+  lies in its cell; a structure surface point if the ray reaches it and meets the surface less edge-on than
+  GRAZING_COS; points outside the camera frustum are not seen. Classes come from the hit geom, never from the
+  renders.
 """
 
 from __future__ import annotations
