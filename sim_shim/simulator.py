@@ -22,6 +22,7 @@ from sim_shim.worlds import World, make_world
 from sim_shim.worlds.mjcf import SEG_STRUCTURE, seg_class_of_name, world_mjcf
 
 COLLISION_DEBOUNCE_S = 0.5  # contacts closer than this count as one collision
+LABEL_SUPERSAMPLE = 2  # the render-based labels use depth and segmentation rendered at this scale each way
 
 
 class Simulator:
@@ -48,6 +49,7 @@ class Simulator:
         self.water = cam_mod.WATER_TYPES[config.water_type].at_visibility(config.visibility_m)
         self.camera = (cam_mod.Camera(self.model, "rov_cam", config.camera_width, config.camera_height)
                        if render else None)
+        self._label_camera: cam_mod.Camera | None = None
         self.sonar = sonar_rays.SonarRayProvider(config.sonar_mode)
         self.cam_id = self.model.camera("rov_cam").id
         self.sonar_site = self.model.site("rov_sonar").id
@@ -96,6 +98,22 @@ class Simulator:
         assert self.camera is not None
         with self.lock:
             return self.camera.render_segmentation(None if reuse_scene else self.data)
+
+    def label_renders(self, scale: int = LABEL_SUPERSAMPLE) -> tuple[np.ndarray, np.ndarray, tuple[float, ...]]:
+        """(depth, segmentation, (fx, fy, cx, cy)) of the camera now, rendered at `scale`× the camera's size each
+        way for the render-based labels only (the published and saved images stay at the camera's size)."""
+        w, h = self.config.camera_width * scale, self.config.camera_height * scale
+        if self._label_camera is None or self._label_camera.width != w:
+            if self._label_camera is not None:
+                self._label_camera.close()
+            vis = self.model.vis.global_
+            vis.offwidth, vis.offheight = max(vis.offwidth, w), max(vis.offheight, h)  # this context's buffer
+            self._label_camera = cam_mod.Camera(self.model, "rov_cam", w, h)
+        fx, fy, cx, cy = self.config.intrinsics()
+        with self.lock:
+            _rgb, depth = self._label_camera.render(self.data)
+            seg = self._label_camera.render_segmentation(None)
+        return depth, seg, (fx * scale, fy * scale, cx * scale, cy * scale)
 
     def cast_sonar(self) -> sonar_rays.SonarImage:
         with self.lock:
@@ -147,3 +165,5 @@ class Simulator:
     def close(self) -> None:
         if self.camera is not None:
             self.camera.close()
+        if self._label_camera is not None:
+            self._label_camera.close()

@@ -8,11 +8,10 @@ from sim_shim import trajectories, truth
 from sim_shim.config import SimConfig
 from sim_shim.simulator import Simulator
 
-# The issue asks for > 0.95 on every field. Observability meets it (0.988); target (0.922) and structure
-# (0.871) do not yet: every disagreeing cell is an edge cell next to agreed ones, and structure agreement hangs
-# on how edge-on silhouettes of curved parts are judged. These floors guard what is achieved; see docs/sim.md
-# "Label agreement".
-FLOORS = {"observability": 0.95, "target": 0.90, "structure": 0.85}
+# The issue asks for > 0.95 on every field. Observability (0.988) and target (0.960) meet it; structure (0.897)
+# does not yet: every disagreeing cell is an edge cell next to agreed ones, and structure agreement hangs on how
+# edge-on silhouettes of curved parts are judged. See docs/sim.md "Label agreement".
+FLOORS = {"observability": 0.95, "target": 0.95, "structure": 0.87}
 
 
 def test_label_agreement_on_a_short_trajectory() -> None:
@@ -25,10 +24,9 @@ def test_label_agreement_on_a_short_trajectory() -> None:
         try:
             for n, e, d, yaw in trajectories.structure_following(sim.world, 8, np.random.default_rng(3)):
                 sim.set_pose((n, e, d), yaw)
-                _rgb, depth = sim.render_rgb()
-                seg = sim.render_segmentation()
+                depth, seg, (lfx, lfy, lcx, lcy) = sim.label_renders()  # 2× supersampled, for labels only
                 pos, r = sim.camera_pose()
-                pairs.append((truth.labels_from_renders(depth, seg, fx, fy, cx, cy, pos, r),
+                pairs.append((truth.labels_from_renders(depth, seg, lfx, lfy, lcx, lcy, pos, r),
                               labeler.labels(sim.data, pos, r, fx, fy, cfg.camera_width, cfg.camera_height)))
         finally:
             sim.close()
