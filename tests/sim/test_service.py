@@ -5,14 +5,16 @@ from __future__ import annotations
 import subprocess
 import sys
 import threading
+from pathlib import Path
 
 import cv2
 import numpy as np
 
 from tests.conftest import REPO, child_env, wait_for
+from tests.sim.test_truth_images import sim_profile
 
 
-def test_service_publishes_clock_camera_and_truth(router: str, bus_client) -> None:  # type: ignore[no-untyped-def]
+def test_service_publishes_clock_camera_and_truth(router: str, bus_client, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     bus = bus_client()
     got: dict[str, list] = {"sim/clock": [], "camera/image": [], "sim/truth": [], "camera/calibration": []}
     lock = threading.Lock()
@@ -23,8 +25,9 @@ def test_service_publishes_clock_camera_and_truth(router: str, bus_client) -> No
 
     for t in got:
         bus.subscribe(t, on)
-    proc = subprocess.Popen([sys.executable, "-m", "sim_shim", "--world", "pool", "--speed", "0",
-                             "--autopilot", "none"], cwd=REPO,
+    prof = sim_profile(tmp_path, truth_images=False)  # no embedded sonar emulator on the profile's fixed port
+    proc = subprocess.Popen([sys.executable, "-m", "sim_shim", "--profile", str(prof), "--world", "pool",
+                             "--speed", "0", "--autopilot", "none"], cwd=REPO,
                             env=child_env(router), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         assert wait_for(lambda: len(got["camera/image"]) >= 5 and len(got["sim/truth"]) >= 3, timeout_s=90), (
