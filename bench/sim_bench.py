@@ -146,6 +146,51 @@ def service(world: str, seconds: float, truth_images: bool) -> None:
         router.wait(10)
 
 
+def tick_cpu(world: str, rounds: int = 3) -> None:
+    """CPU time (all threads, llvmpipe's included) per simulated second of SimService.tick, truth images off
+    and on, alternating: less sensitive to other jobs on a shared machine than the wall-clock factor."""
+    import os
+
+    import msgspec
+
+    from aquabev import profile as profile_mod
+    from bus.config import BusConfig
+    from bus.session import Bus
+    from sim_shim.service import SimService
+    from tests.conftest import child_env, free_port
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    router = subprocess.Popen([sys.executable, "-m", "bus.router"], cwd=REPO, env=child_env(ep),
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    assert router.stdout is not None
+    router.stdout.readline()
+    os.environ["AQUABEV_ROUTER"] = ep
+    prof = profile_mod.load("sim")
+    res: dict[bool, list[float]] = {False: [], True: []}
+    try:
+        for _ in range(rounds):
+            for on in (False, True):
+                sim_cfg = msgspec.structs.replace(prof.sim, world=world, truth_images=on, sonar_emulator="",
+                                                  autopilot="none", speed=0.0)
+                svc = SimService(bus=Bus.open(BusConfig(router=ep)), config=msgspec.structs.replace(prof, sim=sim_cfg),
+                                 start_ns=0)
+                svc.on_start()
+                for _ in range(20):
+                    svc.tick()
+                t = time.process_time()
+                for _ in range(400):  # 4 simulated seconds
+                    svc.tick()
+                res[on].append((time.process_time() - t) / 4.0 * 1e3)
+                svc.on_stop()
+                svc.close()
+    finally:
+        router.terminate()
+        router.wait(10)
+    for on in (False, True):
+        print(f"service tick CPU, truth images {'on ' if on else 'off'}  "
+              f"{statistics.median(res[on]):6.0f} ms per simulated second (median of {rounds})")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--world", default="L-1")
@@ -154,6 +199,7 @@ def main() -> None:
     a = ap.parse_args()
     core(a.world, a.seconds)
     if not a.no_service:
+        tick_cpu(a.world)
         service(a.world, a.seconds, truth_images=False)
         service(a.world, a.seconds, truth_images=True)
 
