@@ -8,7 +8,8 @@ stack, and writes the recording, a report folder and the metrics."""
 from __future__ import annotations
 
 import json
-import subprocess
+import os
+import socket
 import sys
 import threading
 import time
@@ -17,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from aquabev import profile as profile_mod
+from aquabev import stackrun
 from aquabev.errors import CliError
 from bus import messages
 from bus.session import Bus, BusError, QueryTimeout
@@ -34,6 +36,24 @@ class DryRunOptions:
     out_dir: Path = Path("runs/dry-run")
     profile: str = "sim"
     quiet: bool = False
+    isolated: bool = False  # free loopback ports for every socket, so several runs (or tests) share a machine
+
+
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def port_overrides() -> dict[str, Any]:
+    """Every loopback endpoint of the sim profile moved to a free port."""
+    mav, http, udp = free_port(socket.SOCK_DGRAM), free_port(), free_port(socket.SOCK_DGRAM)
+    return {
+        "bus": {"router": f"tcp/127.0.0.1:{free_port()}"},
+        "vehicle": {"connection": f"udpin:127.0.0.1:{mav}"},
+        "sim": {"autopilot_mavlink": [f"udpout:127.0.0.1:{mav}"], "sonar_emulator": f"127.0.0.1:{http}"},
+        "sonar": {"http_port": http, "udp_port": udp},
+    }
 
 
 def overrides(opts: DryRunOptions, base: profile_mod.Profile) -> dict[str, Any]:
@@ -44,23 +64,47 @@ def overrides(opts: DryRunOptions, base: profile_mod.Profile) -> dict[str, Any]:
         if p.module == "bus.record_service":
             d["args"] = [rec]
         procs.append(d)
-    over: dict[str, Any] = {"processes": procs}
+    # Services follow the simulator's sim/clock, so the run is the same at any --speed.
+    over: dict[str, Any] = {"processes": procs, "clock": "sim"}
+    if opts.isolated:
+        over = profile_mod.merge(over, port_overrides())
     if base.sim is not None:  # type: ignore[attr-defined]
-        over["sim"] = {"world": opts.world, "speed": opts.speed}
+        over = profile_mod.merge(over, {"sim": {"world": opts.world, "speed": opts.speed}})
     if base.perception is not None:  # type: ignore[attr-defined]
         over["perception"] = {"frontend": opts.frontend}
     if base.mission is not None:  # type: ignore[attr-defined]
-        over["mission"] = {"time_limit_s": opts.time_limit_s}
+        # a fresh state folder: a dry run never resumes another run's maps
+        over["mission"] = {"time_limit_s": opts.time_limit_s,
+                           "maps": {"state_dir": str((opts.out_dir / "mission").resolve())}}
     return over
+
+
+def compact(rec: Path) -> int:
+    """Rewrite a finished recording chunked and zstd-compressed (the recorder writes it unchunked so that a
+    kill loses at most a quarter second; a run that ended normally can afford the index and compression)."""
+    from bus.mcap_read import recover
+
+    tmp = rec.with_suffix(".compact.mcap")
+    n, _res = recover(rec, tmp)
+    tmp.replace(rec)
+    return n
 
 
 class DryRun:
     def __init__(self, opts: DryRunOptions):
         if opts.frontend not in FRONTENDS:
             raise CliError(f"--frontend: expected one of {', '.join(FRONTENDS)}, found {opts.frontend!r}", 2)
-        if opts.speed <= 0:
-            raise CliError(f"--speed must be positive, found {opts.speed}", 2)
+        if opts.speed < 0:
+            raise CliError(f"--speed must be positive (or 0: as fast as the CPU allows), found {opts.speed}", 2)
+        from sim_shim.worlds import WorldIdError, parse_world_id
+
+        try:
+            parse_world_id(opts.world)
+        except WorldIdError as e:
+            raise CliError(f"--world: {e}", 2) from None
         self.opts = opts
+        if opts.isolated:
+            os.environ.pop(profile_mod.ENV_ROUTER, None)  # the ports are ours; nothing may move the router
         base = profile_mod.load(opts.profile)
         opts.out_dir.mkdir(parents=True, exist_ok=True)
         self.profile_path = opts.out_dir / "profile.toml"
@@ -75,19 +119,7 @@ class DryRun:
             print(f"[dry-run] {text}", file=sys.stderr, flush=True)
 
     def _wait_services(self, bus: Bus, timeout_s: float) -> None:
-        want = {p.name for p in self.prof.processes if p.enabled}
-        end = time.monotonic() + timeout_s
-        alive: set[str] = set()
-        while time.monotonic() < end:
-            alive = bus.alive_services(0.5)
-            if want <= alive:
-                return
-            time.sleep(0.5)
-        raise CliError(
-            f"services did not come up within {timeout_s:.0f} s: missing {', '.join(sorted(want - alive))}"
-            f" (logs in {self.opts.out_dir / 'logs'})",
-            1,
-        )
+        stackrun.wait_services(bus, self.prof, timeout_s, self.opts.out_dir / "logs")
 
     def _start_mission(self, bus: Bus, timeout_s: float) -> dict[str, Any]:
         body = {"time_limit_s": self.opts.time_limit_s}
@@ -107,11 +139,7 @@ class DryRun:
         o = self.opts
         logs = o.out_dir / "logs"
         self.say(f"starting the stack ({self.profile_path}), logs in {logs}")
-        launcher = subprocess.Popen(
-            [sys.executable, "-m", "aquabev", "up", str(self.profile_path), "--logs", str(logs)],
-            stdout=subprocess.DEVNULL,
-            stderr=open(logs.parent / "launcher.log", "wb"),  # noqa: SIM115
-        )
+        launcher = stackrun.start_launcher(self.profile_path, logs)
         t_wall0 = time.monotonic()
         result: dict[str, Any] = {}
         try:
@@ -127,7 +155,7 @@ class DryRun:
             self.say("all services alive; starting the exploration")
             self._start_mission(bus, 60.0)
             t_sim0 = self.sim_ns
-            wall_limit = o.time_limit_s / o.speed * 3 + 120
+            wall_limit = o.time_limit_s / max(o.speed, 0.25) * 3 + 120
             while time.monotonic() - t_wall0 < wall_limit:
                 if launcher.poll() is not None:
                     raise CliError(f"the launcher exited early (see {logs.parent / 'launcher.log'})", 1)
@@ -142,19 +170,12 @@ class DryRun:
             st = self.status
             result = self.metrics(st, time.monotonic() - t_wall0, (self.sim_ns - t_sim0) / 1e9)
         finally:
-            try:
-                bus.query("launcher/cmd/stop", {}, timeout_s=5)
-            except (QueryTimeout, BusError):
-                launcher.terminate()
-            bus.close()
-            try:
-                launcher.wait(60)
-            except subprocess.TimeoutExpired:
-                launcher.kill()
+            stackrun.stop_stack(bus, launcher)
         from aquabev.report import write_report
 
         rec = o.out_dir / "recording.mcap"
         if rec.exists():
+            result["recording_messages"] = compact(rec)
             write_report(rec, o.out_dir / "report")
         result["recording"] = str(rec)
         result["report"] = str(o.out_dir / "report")
