@@ -46,6 +46,14 @@ def core(world: str, seconds: float) -> None:
     print(f"world {world}, camera {cfg.camera_width}x{cfg.camera_height}, physics dt {cfg.physics_dt_s * 1e3:g} ms")
     print(f"render RGB+depth     {1e3 * timed(lambda: cam.render(sim.data), 30):7.1f} ms/frame")
     print(f"render segmentation  {1e3 * timed(lambda: cam.render_segmentation(sim.data), 30):7.1f} ms/frame")
+    from sim_shim.truth_msgs import depth_image, segmentation_image
+
+    seg = cam.render_segmentation(sim.data)
+    def encode() -> None:
+        depth_image(0, depth).SerializeToString()
+        segmentation_image(0, seg).SerializeToString()
+
+    print(f"truth images encode  {1e3 * timed(encode, 30):7.1f} ms/frame")
     from sim_shim.camera import form_image
 
     rng_m = cam.range_of(depth)
@@ -81,7 +89,10 @@ def core(world: str, seconds: float) -> None:
     sim.close()
 
 
-def service(world: str, seconds: float) -> None:
+def service(world: str, seconds: float, truth_images: bool) -> None:
+    import tempfile
+
+    from aquabev import profile as profile_mod
     from bus.config import BusConfig
     from bus.session import Bus
     from tests.conftest import child_env, free_port
@@ -105,8 +116,11 @@ def service(world: str, seconds: float) -> None:
 
     bus.subscribe("sim/clock", on_clock)
     bus.subscribe("camera/image", on_image)
-    proc = subprocess.Popen([sys.executable, "-m", "sim_shim", "--world", world, "--speed", "0",
-                             "--autopilot", "none"], cwd=REPO,
+    prof = Path(tempfile.mkdtemp()) / "bench.toml"  # the sim profile, its embedded sonar emulator on a free port
+    profile_mod.derive("sim", {"sim": {"truth_images": truth_images,
+                                       "sonar_emulator": f"127.0.0.1:{free_port()}"}}, prof)
+    proc = subprocess.Popen([sys.executable, "-m", "sim_shim", "--profile", str(prof), "--world", world,
+                             "--speed", "0", "--autopilot", "none"], cwd=REPO,
                             env=child_env(ep), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         while True:
@@ -121,7 +135,8 @@ def service(world: str, seconds: float) -> None:
         with lock:
             s1, w1 = stamps[-1]
         rtf = (s1 - s0) / 1e9 / (w1 - w0)
-        print(f"service real-time factor {rtf:5.2f}x over {w1 - w0:.1f} s wall; "
+        print(f"service real-time factor {rtf:5.2f}x over {w1 - w0:.1f} s wall, truth images "
+              f"{'on' if truth_images else 'off'}; "
               f"camera/image {(frames[0] - f0) / (w1 - w0):.1f} frames/s wall")
     finally:
         proc.terminate()
@@ -129,6 +144,51 @@ def service(world: str, seconds: float) -> None:
         bus.close()
         router.terminate()
         router.wait(10)
+
+
+def tick_cpu(world: str, rounds: int = 3) -> None:
+    """CPU time (all threads, llvmpipe's included) per simulated second of SimService.tick, truth images off
+    and on, alternating: less sensitive to other jobs on a shared machine than the wall-clock factor."""
+    import os
+
+    import msgspec
+
+    from aquabev import profile as profile_mod
+    from bus.config import BusConfig
+    from bus.session import Bus
+    from sim_shim.service import SimService
+    from tests.conftest import child_env, free_port
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    router = subprocess.Popen([sys.executable, "-m", "bus.router"], cwd=REPO, env=child_env(ep),
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    assert router.stdout is not None
+    router.stdout.readline()
+    os.environ["AQUABEV_ROUTER"] = ep
+    prof = profile_mod.load("sim")
+    res: dict[bool, list[float]] = {False: [], True: []}
+    try:
+        for _ in range(rounds):
+            for on in (False, True):
+                sim_cfg = msgspec.structs.replace(prof.sim, world=world, truth_images=on, sonar_emulator="",
+                                                  autopilot="none", speed=0.0)
+                svc = SimService(bus=Bus.open(BusConfig(router=ep)), config=msgspec.structs.replace(prof, sim=sim_cfg),
+                                 start_ns=0)
+                svc.on_start()
+                for _ in range(20):
+                    svc.tick()
+                t = time.process_time()
+                for _ in range(400):  # 4 simulated seconds
+                    svc.tick()
+                res[on].append((time.process_time() - t) / 4.0 * 1e3)
+                svc.on_stop()
+                svc.close()
+    finally:
+        router.terminate()
+        router.wait(10)
+    for on in (False, True):
+        print(f"service tick CPU, truth images {'on ' if on else 'off'}  "
+              f"{statistics.median(res[on]):6.0f} ms per simulated second (median of {rounds})")
 
 
 def main() -> None:
@@ -139,7 +199,9 @@ def main() -> None:
     a = ap.parse_args()
     core(a.world, a.seconds)
     if not a.no_service:
-        service(a.world, a.seconds)
+        tick_cpu(a.world)
+        service(a.world, a.seconds, truth_images=False)
+        service(a.world, a.seconds, truth_images=True)
 
 
 if __name__ == "__main__":
