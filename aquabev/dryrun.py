@@ -69,7 +69,9 @@ def overrides(opts: DryRunOptions, base: profile_mod.Profile) -> dict[str, Any]:
     if opts.isolated:
         over = profile_mod.merge(over, port_overrides())
     if base.sim is not None:  # type: ignore[attr-defined]
-        over = profile_mod.merge(over, {"sim": {"world": opts.world, "speed": opts.speed}})
+        # True depth and segmentation on the bus only for the depth-based front ends that read them.
+        truth_images = opts.frontend in ("depth", "oracle")
+        over = profile_mod.merge(over, {"sim": {"world": opts.world, "speed": opts.speed, "truth_images": truth_images}})
     if base.perception is not None:  # type: ignore[attr-defined]
         over["perception"] = {"frontend": opts.frontend}
     if base.mission is not None:  # type: ignore[attr-defined]
