@@ -71,13 +71,17 @@ def overrides(opts: DryRunOptions, base: profile_mod.Profile) -> dict[str, Any]:
     if base.sim is not None:  # type: ignore[attr-defined]
         # True depth and segmentation on the bus only for the depth-based front ends that read them.
         truth_images = opts.frontend in ("depth", "oracle")
-        over = profile_mod.merge(over, {"sim": {"world": opts.world, "speed": opts.speed, "truth_images": truth_images}})
+        over = profile_mod.merge(
+            over, {"sim": {"world": opts.world, "speed": opts.speed, "truth_images": truth_images}}
+        )
     if base.perception is not None:  # type: ignore[attr-defined]
         over["perception"] = {"frontend": opts.frontend}
     if base.mission is not None:  # type: ignore[attr-defined]
         # a fresh state folder: a dry run never resumes another run's maps
-        over["mission"] = {"time_limit_s": opts.time_limit_s,
-                           "maps": {"state_dir": str((opts.out_dir / "mission").resolve())}}
+        over["mission"] = {
+            "time_limit_s": opts.time_limit_s,
+            "maps": {"state_dir": str((opts.out_dir / "mission").resolve())},
+        }
     return over
 
 
