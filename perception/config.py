@@ -38,19 +38,23 @@ class CameraConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 
 class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     # What produces perception/bev: "aquabev-nav" (model), "aquabev" (base_model: the base arm),
-    # "depth" (the learned-depth front end on depth_model; no targets live: the bus carries no
-    # segmentation), "oracle" (needs the simulator's true depth and segmentation: not on the bus, refused).
+    # "depth" (the learned-depth front end on depth_model, targets from sim/segmentation of the same
+    # stamp), "oracle" (sim/depth + sim/segmentation: the simulator's truth, no model file).
     frontend: Literal["aquabev-nav", "aquabev", "depth", "oracle"] = "aquabev-nav"
     model: str = "perception/models/aquabev_nav.onnx"  # relative paths are relative to the repository
     base_model: str = "perception/models/aquabev_base.onnx"
     depth_model: str = "perception/models/depth_net.onnx"
     threads: int = 2  # onnxruntime intra-op threads
     model_retry_s: float = 5.0  # a missing or invalid model is retried this often; frames are skipped meanwhile
+    sync_window_s: float = 0.5  # depth/oracle: a frame whose partners lag more than this (stamps) is skipped
+    sync_max_pending: int = 8  # depth/oracle: stamps held while waiting for their partners
     camera: CameraConfig = msgspec.field(default_factory=CameraConfig)
 
     def __post_init__(self) -> None:
         if self.threads < 1:
             raise ValueError("threads: must be at least 1")
+        if self.sync_window_s < 0 or self.sync_max_pending < 1:
+            raise ValueError("sync_window_s must be >= 0 and sync_max_pending >= 1")
 
     def model_path(self) -> Path:
         """The file the configured front end loads."""

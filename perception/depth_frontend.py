@@ -142,29 +142,6 @@ def camera_of(calibration: Any) -> dict[str, float]:
     return {"width": calibration.width, "height": calibration.height, "fx": k[0], "fy": k[4], "cx": k[2], "cy": k[5]}
 
 
-class DepthBevCore:
-    """The live learned-depth front end: JPEG + intrinsics + attitude → foxglove.Grid (no targets: the bus
-    carries no segmentation). Pure: everything comes in the messages."""
-
-    def __init__(self, front: DepthFrontEnd):
-        if front.net is None:
-            raise ValueError("the live depth front end needs a depth network")
-        self.front = front
-
-    def process(self, image: Any, calibration: Any, orientation: Any) -> Any:
-        from bus import bev_grid
-        from perception.bev import FrameError, decode_jpeg, stamp_of
-
-        rgb = decode_jpeg(bytes(image.data))
-        cam = camera_of(calibration)
-        if rgb.shape[:2] != (cam["height"], cam["width"]):
-            raise FrameError(
-                "wrong_size", f"frame {rgb.shape[1]}x{rgb.shape[0]}, calibration is {cam['width']}x{cam['height']}"
-            )
-        fields = self.front.fields(self.front.net(rgb), None, cam, orientation)  # type: ignore[misc]
-        return bev_grid.to_foxglove({k: fields[k] for k in bev_grid.FIELDS}, stamp_of(image), self.front.grid)
-
-
 def _imread(path: Path, flags: int) -> np.ndarray:
     img = cv2.imread(str(path), flags)
     if img is None:

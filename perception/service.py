@@ -4,8 +4,11 @@ BEV core and publishes `perception/bev` (stamped with the image's time) and `per
 A bad frame (corrupt JPEG, wrong size or format) is a counted skip (`skipped_<reason>` in health); a
 missing or invalid model puts the service in state `error`, skips frames (`skipped_no_model`) and retries
 the model every `model_retry_s`, so dropping a good model in place recovers it without a restart.
-`[perception].frontend` picks what runs: the AquaBEV-Nav model, the base AquaBEV arm, or the learned-depth
-front end (which also follows `camera/calibration` and the attitude on `nav/pose`).
+`[perception].frontend` picks what runs: the AquaBEV-Nav model, the base AquaBEV arm, or a depth front end
+(`depth`: the depth network on `camera/image`; `oracle`: `sim/depth`), both with targets from the simulator's
+`sim/segmentation`, matched by stamp (perception/sync.py: bounded, a frame whose partner does not come within
+`sync_window_s` is skipped and counted as `skipped_unmatched`), and following `camera/calibration` and the
+attitude on `nav/pose`.
 """
 
 from __future__ import annotations
@@ -14,15 +17,20 @@ import time
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
 from bus import messages
 from bus.clock import Clock
 from bus.service import Service
 from bus.session import Bus
 from perception.bev import BevCore, BevModel, FrameError, ModelError, stamp_of
 from perception.config import PerceptionConfig
-from perception.depth_frontend import DepthBevCore, DepthFrontEnd
+from perception.depth_frontend import DepthFrontEnd
+from perception.depth_live import DepthBevCore
+from perception.sync import StampMatcher
 
 NAME = "perception"
+STREAM_TOPICS = {"image": "camera/image", "depth": "sim/depth", "segmentation": "sim/segmentation"}
 
 
 class PerceptionService(Service):
@@ -32,20 +40,30 @@ class PerceptionService(Service):
         clock: Clock | None = None,
         config: Any = None,
         model_path: str | None = None,
+        frontend: str | None = None,
     ):
         super().__init__(NAME, bus, clock, config)
         self.cfg: PerceptionConfig = getattr(self.profile, "perception", None) or PerceptionConfig()
+        if frontend is not None:
+            self.cfg = msgspec.structs.replace(self.cfg, frontend=frontend)
         self.model_path = model_path or str(self.cfg.model_path())
         self.core: BevCore | DepthBevCore | None = None
         self._warned: set[str] = set()
         self.calibration: Any = None
         self.orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+        self.matcher: StampMatcher | None = None
         self.load_model()
         self.every(self.cfg.model_retry_s, self._retry_model, wall=True)
-        self.subscribe("camera/image", self.on_image, latest_only=True)
-        if self.cfg.frontend == "depth":
+        if self.cfg.frontend in ("depth", "oracle"):
+            streams = ("depth", "segmentation") if self.cfg.frontend == "oracle" else ("image", "segmentation")
+            window = int(self.cfg.sync_window_s * 1e9)
+            self.matcher = StampMatcher(streams, window, self.cfg.sync_max_pending)
+            for s in streams:
+                self.subscribe(STREAM_TOPICS[s], lambda m, s=s: self.on_stream(s, m), latest_only=True)
             self.subscribe("camera/calibration", self._on_calibration)
             self.subscribe("nav/pose", self._on_pose, latest_only=True)
+        else:
+            self.subscribe("camera/image", self.on_image, latest_only=True)
 
     def _on_calibration(self, msg: Any) -> None:
         self.calibration = msg
@@ -55,10 +73,9 @@ class PerceptionService(Service):
 
     def load_model(self) -> None:
         if self.cfg.frontend == "oracle":
-            self._model_error(
-                "frontend 'oracle' needs the simulator's true depth and segmentation, which are "
-                "not on the bus; use it offline: aquabev eval depth:oracle"
-            )
+            self.core = DepthBevCore(DepthFrontEnd(None), oracle=True)
+            self.state = "ok"
+            self.log("info", "oracle depth front end: sim/depth + sim/segmentation")
             return
         if self.cfg.frontend == "depth":
             try:
@@ -93,7 +110,22 @@ class PerceptionService(Service):
         if self.core is None:
             self.load_model()
 
+    def on_stream(self, stream: str, msg: Any) -> None:
+        """One message of a depth front end's streams: process the frame once its set is complete."""
+        assert self.matcher is not None
+        before = self.matcher.dropped + self.matcher.late
+        got = self.matcher.add(stream, stamp_of(msg), msg)
+        lost = self.matcher.dropped + self.matcher.late - before
+        if lost:
+            self.count("skipped_unmatched", lost)
+        if got is not None:
+            self.on_frame(got)
+
     def on_image(self, msg: Any) -> None:
+        self.on_frame({"image": msg})
+
+    def on_frame(self, msgs: dict[str, Any]) -> None:
+        msg = next(iter(msgs.values()))
         if self.core is None:
             self.count("skipped_no_model")
             return
@@ -103,9 +135,9 @@ class PerceptionService(Service):
                 if self.calibration is None:
                     self.count("skipped_no_calibration")
                     return
-                grid = self.core.process(msg, self.calibration, self.orientation)
+                grid = self.core.process(msgs, self.calibration, self.orientation)
             else:
-                grid = self.core.process(msg)
+                grid = self.core.process(msgs["image"])
         except FrameError as e:
             self.count(f"skipped_{e.reason}")
             if e.reason not in self._warned:  # one line per kind of fault; the counters carry the rest
@@ -127,14 +159,19 @@ def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None,
 
     ap = argparse.ArgumentParser(prog="python -m perception", description=__doc__.split("\n\n")[0])
     ap.add_argument("--profile", help="profile name or path (default: $AQUABEV_PROFILE, else sim)")
-    ap.add_argument("--model", help="ONNX model to serve (default: the profile's [perception].model)")
+    ap.add_argument("--model", help="ONNX model to serve (default: the profile's model for the front end)")
+    ap.add_argument(
+        "--frontend",
+        choices=["aquabev-nav", "aquabev", "depth", "oracle"],
+        help="override [perception].frontend (depth and oracle need the simulator's sim/segmentation)",
+    )
     args = ap.parse_args(argv)
     try:
         if config is None and args.profile:
             from aquabev import profile as profile_mod
 
             config = profile_mod.load(args.profile)
-        svc = PerceptionService(bus, clock, config, model_path=args.model)
+        svc = PerceptionService(bus, clock, config, model_path=args.model, frontend=args.frontend)
     except ProfileError as e:
         print(f"perception: profile error: {e}", file=sys.stderr)
         return 2

@@ -48,9 +48,10 @@ class Listener:
             return {g.timestamp.ToNanoseconds() for g in self.grids}
 
 
-def start(endpoint: str, model: Path) -> subprocess.Popen[str]:
+def start(endpoint: str, model: Path | None, frontend: str | None = None) -> subprocess.Popen[str]:
+    args = (["--model", str(model)] if model else []) + (["--frontend", frontend] if frontend else [])
     return subprocess.Popen(
-        [sys.executable, "-m", "perception", "--model", str(model)],
+        [sys.executable, "-m", "perception", *args],
         cwd=REPO,
         env=child_env(endpoint),
         stdout=subprocess.PIPE,
@@ -152,19 +153,3 @@ def test_missing_model_is_an_error_state_that_recovers(router: str, bus_client: 
     finally:
         out = stop(proc)
     assert "no such model file" in out and "Traceback" not in out
-
-
-def test_oracle_frontend_is_refused_live_with_a_clear_error(profile: Any) -> None:
-    import msgspec
-
-    from perception.config import PerceptionConfig
-    from perception.service import PerceptionService
-
-    prof = msgspec.structs.replace(profile, perception=PerceptionConfig(frontend="oracle"))
-    svc = PerceptionService(config=prof)
-    try:
-        assert svc.state == "error" and "not on the bus" in svc.last_error and svc.core is None
-        svc.on_image(frame(1))
-        assert svc.counters.get("skipped_no_model") == 1
-    finally:
-        svc.close()
