@@ -18,7 +18,7 @@ from bus import bev_grid
 from perception.bev import FrameError, decode_jpeg, stamp_of
 from perception.depth_frontend import DepthFrontEnd, camera_of
 
-RAW_TYPES = {"32FC1": np.dtype("<f4"), "mono8": np.dtype("u1")}
+RAW_TYPES: dict[str, np.dtype[Any]] = {"32FC1": np.dtype("<f4"), "mono8": np.dtype("u1")}
 
 
 def decode_raw(msg: Any, encoding: str) -> np.ndarray:
@@ -29,8 +29,8 @@ def decode_raw(msg: Any, encoding: str) -> np.ndarray:
     w, h, step = int(msg.width), int(msg.height), int(msg.step) or int(msg.width) * dt.itemsize
     if w <= 0 or h <= 0 or step < w * dt.itemsize or len(msg.data) < step * h:
         raise FrameError("wrong_format", f"raw image {w}x{h} step {step} with {len(msg.data)} bytes ({encoding})")
-    rows = np.frombuffer(bytes(msg.data), np.uint8, count=step * h).reshape(h, step)
-    return rows[:, : w * dt.itemsize].copy().view(dt).reshape(h, w)
+    rows: np.ndarray = np.frombuffer(bytes(msg.data), np.uint8, count=step * h).reshape(h, step)
+    return np.ascontiguousarray(rows[:, : w * dt.itemsize]).view(dt).reshape(h, w)
 
 
 class DepthBevCore:

@@ -13,6 +13,7 @@ attitude on `nav/pose`.
 
 from __future__ import annotations
 
+import functools
 import time
 from pathlib import Path
 from typing import Any
@@ -59,7 +60,7 @@ class PerceptionService(Service):
             window = int(self.cfg.sync_window_s * 1e9)
             self.matcher = StampMatcher(streams, window, self.cfg.sync_max_pending)
             for s in streams:
-                self.subscribe(STREAM_TOPICS[s], lambda m, s=s: self.on_stream(s, m), latest_only=True)
+                self.subscribe(STREAM_TOPICS[s], functools.partial(self.on_stream, s), latest_only=True)
             self.subscribe("camera/calibration", self._on_calibration)
             self.subscribe("nav/pose", self._on_pose, latest_only=True)
         else:

@@ -18,6 +18,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from bus.bev_grid import BevGrid
 from perception.training import dataset as ds
 from perception.training import metrics as M
 
@@ -80,9 +81,15 @@ def _checkpoint_predictor(path: Path, threads: int) -> Predictor:
     return predict
 
 
-def read_labels(root: Path, frame: dict[str, Any]) -> dict[str, np.ndarray]:
+def read_labels(root: Path, frame: dict[str, Any], grid: BevGrid | None = None) -> dict[str, np.ndarray]:
+    """A frame's labels (+ occupancy). With `grid`: restricted to its polar fan (`BevGrid.in_fov`), the
+    cells any front end can report: the simulator also marks cells in the grid's far corners (range beyond
+    r_max = x_max) observed, which no prediction on this grid can cover."""
     with np.load(root / frame["labels"]) as z:
         lbl = {k: z[k].astype(np.float32) for k in ds.LABEL_KEYS}
+    if grid is not None:
+        fan = grid.in_fov()
+        lbl = {k: v * fan for k, v in lbl.items()}
     lbl["occupancy"] = np.maximum(lbl["structure"], lbl["target"])
     return lbl
 
@@ -109,7 +116,7 @@ def evaluate(
         wm = M.WorldMap([f["pose"] for f in frames], grid)
         for i, f in enumerate(frames):
             probs = predict(f, data)
-            lbl = read_labels(data, f)
+            lbl = read_labels(data, f, grid)
             for k, mets in M.frame_metrics(probs, lbl).items():
                 for name, v in mets.items():
                     per[k][name].append(v)

@@ -65,6 +65,35 @@ def test_world_map_of_a_perfect_predictor_is_perfect(synth_data: Path) -> None:
     assert r["noise_floor_iou"]["structure"] == 0.0
 
 
+def test_labels_beyond_the_fan_are_not_scored(synth_data: Path, tmp_path: Path) -> None:
+    """Cells in the grid's far corners (range > r_max) marked observed with structure by the simulator:
+    the evaluation leaves them out, so the truth inside the fan still scores perfectly."""
+    import json
+    import shutil
+
+    root = tmp_path / "data"
+    shutil.copytree(synth_data, root)
+    man = json.loads((root / "manifest.json").read_text())
+    corner = ~G.in_fov() & (G.cell_polar[0] > G.r_max_m) & (np.abs(G.cell_polar[1]) < np.radians(40))
+    assert corner.sum() > 100
+    for f in man["frames"]:
+        with np.load(root / f["labels"]) as z:
+            lbl = {k: z[k].copy() for k in z.files}
+        lbl["observability"][corner] = 1
+        lbl["structure"][corner] = 1
+        np.savez_compressed(root / f["labels"], **lbl)
+    f0 = man["frames"][0]
+    assert (E.read_labels(root, f0)["structure"][corner] == 1).all()
+    assert not E.read_labels(root, f0, G)["structure"][~G.in_fov()].any()
+
+    def truth(frame: dict, data: Path) -> dict[str, np.ndarray]:  # the truth inside the fan
+        lbl = E.read_labels(data, frame)
+        return {k: v * lbl["observability"] * G.in_fov() for k, v in lbl.items()}
+
+    r = E.evaluate(truth, root, "test", bootstrap_n=10)
+    assert r["per_frame"]["structure"]["recall"] == 1.0 and r["per_frame"]["structure"]["iou"] == 1.0
+
+
 def test_eval_cli_json_and_report(synth_data: Path, tmp_path: Path) -> None:
     r = run_cli(
         "eval",
