@@ -84,6 +84,6 @@ def test_bad_model_files_raise_model_errors(tmp_path: Path, tiny_onnx: Path) -> 
 def test_frontends_pick_the_shipped_models() -> None:
     from perception.config import PerceptionConfig
 
-    assert BevModel(PerceptionConfig().model_path(), threads=1).info.arm == "nav"
+    assert BevModel(PerceptionConfig().model_path(), threads=1).info.arm == "tgt"  # picked on validation
     assert BevModel(PerceptionConfig(frontend="aquabev").model_path(), threads=1).info.arm == "base"
     assert PerceptionConfig(frontend="depth").model_path().name == "depth_net.onnx"
