@@ -2,8 +2,11 @@
 
 COMMAND_MODULES: list[str] = [
     "config",
+    "dryrun",  # dry-run: the whole loop against the simulator
+    "bench",  # bench nav: the navigation table
     "stack",  # up, down
     "operator",  # status, start, abort, pause, resume
+    "mission",  # mission pool: preflight, start, live view, abort
     "recording",  # record, recover, replay
     "view",  # the live view (Foxglove)
     "sim",  # sim <subcommand>: emulators, worlds, datasets
