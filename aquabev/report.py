@@ -84,7 +84,12 @@ def write_report(recording: str | Path, out_dir: str | Path, title: str = "") ->
         ax.add_patch(plt.Circle((e, n), t["radius_m"], color=c, alpha=0.35))
         ax.annotate(str(tid), (e, n), fontsize=7, ha="center", va="center")
     covered = sum(t["covered"] for t in s["targets"].values())
-    ax.set_title(title or f"{s['world']}: {covered}/{len(s['targets'])} targets covered, {s['collisions']} collisions")
+    st = s["status"]
+    if st is not None and st.targets_total:  # the mission's own count is the metric the run reports
+        covered_text = f"{st.targets_covered}/{st.targets_total} clusters covered (mission; orange: sim truth)"
+    else:
+        covered_text = f"{covered}/{len(s['targets'])} targets covered"
+    ax.set_title(title or f"{s['world']}: {covered_text}, {s['collisions']} collisions", fontsize=10)
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.set_aspect("equal")
