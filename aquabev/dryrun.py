@@ -116,16 +116,12 @@ class DryRun:
         self.profile_path = opts.out_dir / "profile.toml"
         self.prof = profile_mod.derive(opts.profile, overrides(opts, base), self.profile_path)
         self.status: messages.MissionStatus | None = None
-        self.truth: messages.SimTruth | None = None
         self.sim_ns = 0
         self._lock = threading.Lock()
 
     def say(self, text: str) -> None:
         if not self.opts.quiet:
             print(f"[dry-run] {text}", file=sys.stderr, flush=True)
-
-    def _wait_services(self, bus: Bus, timeout_s: float) -> None:
-        stackrun.wait_services(bus, self.prof, timeout_s, self.opts.out_dir / "logs")
 
     def _start_mission(self, bus: Bus, timeout_s: float) -> dict[str, Any]:
         body = {"time_limit_s": self.opts.time_limit_s}
@@ -155,9 +151,8 @@ class DryRun:
             raise
         try:
             bus.subscribe("mission/status", lambda _t, m, _r: self._set("status", m))
-            bus.subscribe("sim/truth", lambda _t, m, _r: self._set("truth", m))
             bus.subscribe("sim/clock", lambda _t, m, _r: self._set("sim_ns", m.stamp_ns))
-            self._wait_services(bus, 120.0)
+            stackrun.wait_services(bus, self.prof, 120.0, logs)
             self.say("all services alive; starting the exploration")
             self._start_mission(bus, 60.0)
             t_sim0 = self.sim_ns

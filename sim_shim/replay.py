@@ -11,7 +11,7 @@ import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
-from bus import codec, messages, topics
+from bus import messages, topics
 from bus.mcap_read import Message, ReadResult, iter_messages
 from bus.session import Bus
 
@@ -60,7 +60,6 @@ class Replayer:
         self.only = set(only) if only else None
         self.sent = 0
         self.stopped = False
-        self._pubs: dict[str, object] = {}
 
     def _publish(self, m: Message) -> None:
         name = m.topic
@@ -107,6 +106,3 @@ def known_topics(path: str) -> dict[str, int]:
     for m in iter_messages(path):
         out[m.topic] = out.get(m.topic, 0) + 1
     return out
-
-
-__all__ = ["Replayer", "schedule", "Step", "known_topics", "codec"]
