@@ -11,7 +11,9 @@ import os
 import platform
 import shlex
 import sys
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -24,24 +26,34 @@ COLORS = {"aquabev-nav": "tab:blue", "aquabev": "tab:green", "depth": "tab:orang
 
 
 def run_all(worlds: list[str], frontends: list[str], time_limit_s: float, speed: float, runs_dir: Path,
-            progress: Any = None) -> list[dict[str, Any]]:
-    rows = []
-    for w in worlds:
-        for f in frontends:
-            out = runs_dir / f"{w}-{f}"
-            t0 = time.monotonic()
-            try:
-                res = DryRun(DryRunOptions(world=w, frontend=f, time_limit_s=time_limit_s, speed=speed, out_dir=out,
-                                           quiet=True, isolated=True)).run()
-            except CliError as e:
-                res = {"world": w, "frontend": f, "state": "FAILED", "error": str(e)}
-            res["run_dir"] = str(out)
-            res["wall_s"] = round(time.monotonic() - t0, 1)
-            rows.append(res)
+            progress: Any = None, jobs: int = 1) -> list[dict[str, Any]]:
+    """One isolated dry run per (world, front end), `jobs` at a time (each on its own free ports); rows in
+    (world, front end) order whatever order they finish in. results.json is rewritten after every run."""
+    cases = [(w, f) for w in worlds for f in frontends]
+    done: dict[tuple[str, str], dict[str, Any]] = {}
+    lock = threading.Lock()
+
+    def one(case: tuple[str, str]) -> None:
+        w, f = case
+        out = runs_dir / f"{w}-{f}"
+        t0 = time.monotonic()
+        try:
+            res = DryRun(DryRunOptions(world=w, frontend=f, time_limit_s=time_limit_s, speed=speed, out_dir=out,
+                                       quiet=True, isolated=True)).run()
+        except CliError as e:
+            res = {"world": w, "frontend": f, "state": "FAILED", "error": str(e)}
+        res["run_dir"] = str(out)
+        res["wall_s"] = round(time.monotonic() - t0, 1)
+        with lock:
+            done[case] = res
+            rows = [done[c] for c in cases if c in done]
             (runs_dir / "results.json").write_text(json.dumps(rows, indent=1))
             if progress:
                 progress(res)
-    return rows
+
+    with ThreadPoolExecutor(max(1, jobs)) as pool:
+        list(pool.map(one, cases))
+    return [done[c] for c in cases]
 
 
 def _mean(rows: list[dict[str, Any]], key: str) -> float:

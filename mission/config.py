@@ -57,7 +57,7 @@ class TargetConfig(_S):
     smoothing: float = 0.3  # exponential smoothing weight of a new centroid
     gate_m: float = 1.0  # a centroid within this of a track updates it
     max_missed: int = 5  # updates without a cluster before a track is dropped (uncovered ones only)
-    capture_radius_m: float = 1.0
+    capture_radius_m: float = 5.0  # a track seen this close counts as covered
 
     def __post_init__(self) -> None:
         if not 0 < self.smoothing <= 1:
@@ -82,6 +82,7 @@ class PlannerConfig(_S):
     arrival_radius_m: float = 0.5
     stuck_window_s: float = 15.0  # no progress of stuck_progress_m within this window: a decision point
     stuck_progress_m: float = 0.3
+    local_failure_ticks: int = 5  # consecutive local-planner failures before that is a decision point
     min_frontier_m: float = 1.0  # frontiers closer than this to the vehicle are not worth a decision
     approach_m: float = (
         0.8  # a centroid in blocked space is approached at the nearest reachable cell this close

@@ -1,13 +1,12 @@
 """CORAL's mission metrics. Coverage: from `sim/truth` when the simulator publishes it (a true target is
-covered once the sim says so or the true vehicle came within the capture radius of it; coverage never
-goes back), else from the tracked chain. Collisions: from `sim/truth` (counted since the mission
+covered once the simulator flags it, by its one rule: the cluster's centre was in the camera's view,
+unoccluded, within the BEV's range; coverage never goes back), else from the tracked chain. Collisions: from `sim/truth` (counted since the mission
 started), else sonar proximity events (rising edges of "a return closer than sonar_collision_m").
 Pure.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 from bus.messages import SimTruth
@@ -16,7 +15,6 @@ from mission.targets import Track
 
 @dataclass
 class Metrics:
-    capture_radius_m: float
     proximity_m: float
     truth_seen: bool = False
     truth_covered: set[int] = field(default_factory=set)
@@ -40,12 +38,8 @@ class Metrics:
         self.truth_collisions = msg.collisions
         if not active:
             return
-        px, py = msg.position[0], msg.position[1]
         for t in msg.targets:
-            if (
-                t.covered
-                or math.hypot(t.position[0] - px, t.position[1] - py) <= self.capture_radius_m + t.radius_m
-            ):
+            if t.covered:
                 self.truth_covered.add(t.id)
 
     def on_sonar_min_range(self, min_range_m: float | None, active: bool) -> None:

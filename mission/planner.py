@@ -122,7 +122,7 @@ class OfflinePlanner(Planner):
             if t.covered:
                 continue
             xy = approach(ctx, t.x, t.y, self.cfg.approach_m)
-            if xy is not None and not _near_any(*xy, ctx.rejected + ctx.visited, 0.3):
+            if xy is not None and not _near_any(*xy, ctx.rejected + ctx.visited, 1.0):
                 return Waypoint(*xy, "chain", f"next uncovered target #{i + 1}")
         return nearest_frontier(ctx, self.cfg.min_frontier_m)
 

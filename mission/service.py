@@ -105,7 +105,7 @@ class MissionService(Service):
         self.verifier = Verifier(c.verifier)
         self.mddp = Mddp(c.mddp)
         self.executor = Executor(c.executor)
-        self.metrics = Metrics(c.targets.capture_radius_m, c.executor.sonar_collision_m)
+        self.metrics = Metrics(c.executor.sonar_collision_m)
         self.mission_id = ""
         self.home: tuple[float, float] = (0.0, 0.0)
         self.waypoint: Waypoint | None = None
@@ -118,6 +118,7 @@ class MissionService(Service):
         self.pose_ns = 0
         self.bev_ns = 0
         self.last_w = 0.0
+        self.local_failures = 0  # consecutive MDDP cycles without an admissible rollout
         self.vel_ne = (0.0, 0.0)
         self.state_dir = Path(c.maps.state_dir)
         self._decider = ThreadPoolExecutor(1, thread_name_prefix="mission-decide")
@@ -248,7 +249,8 @@ class MissionService(Service):
         reach = reachable(free | _disc(free.shape, start, 3), start) if start else np.zeros_like(free)
         chain = self.tracker.chain()
         ctx = DecisionContext(
-            pose, reason, chain, self.maps.spec, free, reach, self.maps.explored_mask(), self._geofence()
+            pose, reason, chain, self.maps.spec, free, reach, self.maps.explored_mask(), self._geofence(),
+            visited=list(self.visited),
         )
         if self.planner.name != "offline":
             img = render.render(
@@ -332,7 +334,11 @@ class MissionService(Service):
             return
         pose = latest[1]
         if self._active():
-            self.tracker.update_coverage(pose.x, pose.y, self.maps.observed_now)
+            newly = self.tracker.update_coverage(pose.x, pose.y, self.maps.observed_now)
+            if newly and self.waypoint is not None and self.waypoint.source == "chain" and self._decision is None:
+                # The target this waypoint went for is seen now: its job is done, choose the next one.
+                self.visited.append((self.waypoint.x, self.waypoint.y))
+                self.request_decision("covered")
             if (
                 self.metrics.truth_seen
                 and self.metrics.truth_total
@@ -397,10 +403,16 @@ class MissionService(Service):
         )
         if not res.ok:
             self.count("mddp_failures")
+            self.local_failures += 1
             self.send_setpoint(now, pose, depth, 0.0, 0.0)
-            if not returning:
+            if not returning and self.local_failures >= pc.local_failure_ticks:
+                # Only a persistent failure is a decision point; one blocked cycle is not.
+                self.local_failures = 0
+                if self.waypoint is not None:
+                    self.visited.append((self.waypoint.x, self.waypoint.y))
                 self.request_decision("local_failure")
             return
+        self.local_failures = 0
         self.last_w = res.w
         self.send_setpoint(now, pose, depth, res.v, res.w)
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from aquabev.errors import CliError
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     from aquabev.navbench import DEFAULT_FRONTENDS, DEFAULT_WORLDS
@@ -16,7 +18,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="world ids (default: the ten reefs, L S O K E × seeds 1 2)")
     n.add_argument("--frontends", nargs="+", default=DEFAULT_FRONTENDS, metavar="NAME",
                    choices=DEFAULT_FRONTENDS, help="front ends (default: all four)")
-    n.add_argument("--time-limit", type=float, default=240.0, metavar="S", help="mission time limit, simulated s")
+    n.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="dry runs at a time, each on its own ports (2 on this 2-core machine with --speed 1)")
+    n.add_argument("--time-limit", type=float, default=180.0, metavar="S", help="mission time limit, simulated s")
     n.add_argument("--speed", type=float, default=0.0, help="simulation speed cap (default 0: as fast as it can)")
     n.add_argument("--runs", default="runs/bench-nav", metavar="DIR", help="where each run's folder goes")
     n.add_argument("--out", default="docs/results", metavar="DIR", help="where the table and figures go")
@@ -29,6 +33,8 @@ def nav(args: argparse.Namespace) -> int:
     from aquabev import navbench
 
     con = Console(stderr=True)
+    if args.jobs < 1:
+        raise CliError(f"--jobs must be at least 1, found {args.jobs}", 2)
     runs, out = Path(args.runs), Path(args.out)
     runs.mkdir(parents=True, exist_ok=True)
     out.mkdir(parents=True, exist_ok=True)
@@ -40,7 +46,7 @@ def nav(args: argparse.Namespace) -> int:
         cov = f"{res['coverage_pct']:.1f} %" if "coverage_pct" in res else res.get("error", "")
         con.print(f"[{done[0]}/{total}] {res['world']} {res['frontend']}: {res['state']} {cov} ({res['wall_s']} s)")
 
-    rows = navbench.run_all(args.worlds, args.frontends, args.time_limit, args.speed, runs, progress)
+    rows = navbench.run_all(args.worlds, args.frontends, args.time_limit, args.speed, runs, progress, args.jobs)
     (out / "navigation.md").write_text(navbench.markdown(rows, navbench.command_line(), args.time_limit))
     figs = navbench.figures(rows, out)
     con.print(f"wrote {out / 'navigation.md'} and {len(figs)} figures")

@@ -15,32 +15,34 @@ from mission.render import png, render
 from mission.targets import Track
 
 
-def truth(x: float, y: float, collisions: int = 0) -> SimTruth:
+def truth(x: float, y: float, collisions: int = 0, covered: tuple[int, ...] = ()) -> SimTruth:
     targets = [
-        TargetTruth(id=1, position=(2.0, 0.0), radius_m=0.2),
-        TargetTruth(id=2, position=(8.0, 0.0), radius_m=0.2),
+        TargetTruth(id=1, position=(2.0, 0.0), radius_m=0.2, covered=1 in covered),
+        TargetTruth(id=2, position=(8.0, 0.0), radius_m=0.2, covered=2 in covered),
     ]
     return SimTruth(stamp_ns=1, position=(x, y, 1.0), collisions=collisions, targets=targets)
 
 
 def test_coverage_from_the_chain_without_truth() -> None:
-    m = Metrics(capture_radius_m=1.0, proximity_m=0.3)
+    m = Metrics(proximity_m=0.3)
     chain = [Track(1, 0, 0, covered=True), Track(2, 1, 1), Track(3, 2, 2), Track(4, 3, 3, covered=True)]
     assert m.coverage(chain) == (50.0, 2, 4)
     assert m.coverage([]) == (0.0, 0, 0)
 
 
 def test_coverage_from_truth_is_monotonic_and_counts_only_while_active() -> None:
-    m = Metrics(capture_radius_m=1.0, proximity_m=0.3)
-    m.on_truth(truth(1.5, 0.0), active=False)
+    m = Metrics(proximity_m=0.3)
+    m.on_truth(truth(1.5, 0.0, covered=(1,)), active=False)
     assert m.coverage([]) == (0.0, 0, 2)
-    m.on_truth(truth(1.5, 0.0), active=True)
-    m.on_truth(truth(5.0, 0.0), active=True)
+    m.on_truth(truth(8.0, 0.0), active=True)  # next to target 2 but the simulator has not seen it: not covered
+    assert m.coverage([]) == (0.0, 0, 2)
+    m.on_truth(truth(1.5, 0.0, covered=(1,)), active=True)
+    m.on_truth(truth(5.0, 0.0), active=True)  # a later message without the flag does not take it back
     assert m.coverage([Track(9, 0, 0, covered=True)]) == (50.0, 1, 2)  # truth wins over the chain
 
 
 def test_collisions_from_truth_count_since_the_start() -> None:
-    m = Metrics(capture_radius_m=1.0, proximity_m=0.3)
+    m = Metrics(proximity_m=0.3)
     m.on_truth(truth(0, 0, collisions=3), active=False)
     m.reset()
     m.on_truth(truth(0, 0, collisions=5), active=True)
@@ -48,7 +50,7 @@ def test_collisions_from_truth_count_since_the_start() -> None:
 
 
 def test_collisions_from_sonar_are_rising_edges_of_proximity() -> None:
-    m = Metrics(capture_radius_m=1.0, proximity_m=0.3)
+    m = Metrics(proximity_m=0.3)
     for r in (1.0, 0.2, 0.1, 0.25, 0.8, 0.2, None, 0.1):
         m.on_sonar_min_range(r, active=True)
     assert m.collisions() == 3
