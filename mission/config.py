@@ -82,12 +82,19 @@ class PlannerConfig(_S):
     arrival_radius_m: float = 0.5
     stuck_window_s: float = 15.0  # no progress of stuck_progress_m within this window: a decision point
     stuck_progress_m: float = 0.3
+    max_empty_decisions: int = 3  # decisions in a row with no acceptable waypoint (a scan between) end exploring
+    scan_s: float = 12.0  # the look-around after an empty decision: turning on the spot this long
+    scan_rate_rad_s: float = 0.5
     local_failure_ticks: int = 5  # consecutive local-planner failures before that is a decision point
     min_frontier_m: float = 1.0  # frontiers closer than this to the vehicle are not worth a decision
     approach_m: float = (
         0.8  # a centroid in blocked space is approached at the nearest reachable cell this close
     )
     image_px: int = 512  # longest side of the rendered map image
+
+    def __post_init__(self) -> None:
+        for name in ("arrival_radius_m", "stuck_window_s", "scan_s", "max_empty_decisions", "local_failure_ticks"):
+            _positive(name, getattr(self, name))
 
 
 class VerifierConfig(_S):

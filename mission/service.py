@@ -119,6 +119,8 @@ class MissionService(Service):
         self.bev_ns = 0
         self.last_w = 0.0
         self.local_failures = 0  # consecutive MDDP cycles without an admissible rollout
+        self.empty_decisions = 0  # decisions in a row that gave no acceptable waypoint
+        self.scan_until_ns = 0  # turning on the spot until then (after an empty decision)
         self.vel_ne = (0.0, 0.0)
         self.state_dir = Path(c.maps.state_dir)
         self._decider = ThreadPoolExecutor(1, thread_name_prefix="mission-decide")
@@ -292,13 +294,30 @@ class MissionService(Service):
             self._decision = None
             if self.executor.state is not State.EXPLORING:
                 return
+            for v in d.rejections:
+                self.log("info", f"verifier rejected a waypoint ({v.check}): {v.feedback}")
             self.waypoint, self.path, self.progress = d.waypoint, path, None
             if d.waypoint is None:
-                self.exploration_done = True
-                self.log(
-                    "info", f"no acceptable waypoint after {d.attempts} attempt(s): exploration complete"
-                )
+                self.empty_decisions += 1
+                pc = self.cfg.planner
+                if self.empty_decisions >= pc.max_empty_decisions:
+                    self.exploration_done = True
+                    self.log(
+                        "info",
+                        f"no acceptable waypoint after {d.attempts} attempt(s), {self.empty_decisions} decisions"
+                        " in a row with a scan between them: exploration complete",
+                    )
+                else:
+                    # Nothing acceptable yet (empty maps at the start, or every proposal rejected): turn on the
+                    # spot for a look around, then decide again, before calling the exploration complete.
+                    self.scan_until_ns = now + int(pc.scan_s * 1e9)
+                    self.log(
+                        "info",
+                        f"no acceptable waypoint after {d.attempts} attempt(s): scanning {pc.scan_s:g} s,"
+                        " then deciding again",
+                    )
             else:
+                self.empty_decisions = 0
                 self.log(
                     "info",
                     f"waypoint ({d.waypoint.x:.2f}, {d.waypoint.y:.2f}) from {d.waypoint.source}"
@@ -372,9 +391,13 @@ class MissionService(Service):
         returning: bool = False,
     ) -> None:
         if goal is None:
+            if not returning and now < self.scan_until_ns:
+                self.send_setpoint(now, pose, depth, 0.0, self.cfg.planner.scan_rate_rad_s)
+                return
             self.send_setpoint(now, pose, depth, 0.0, 0.0)
             if not returning and self._decision is None and not self.exploration_done:
-                self.request_decision("start")  # the first decision may have found no pose yet
+                # the first decision may have found no pose yet; after a scan, decide again
+                self.request_decision("start" if self.scan_until_ns == 0 else "scan")
             return
         dist = math.hypot(goal[0] - pose.x, goal[1] - pose.y)
         if dist <= self.cfg.planner.arrival_radius_m:
@@ -484,7 +507,7 @@ class MissionService(Service):
         self.tracker = TargetTracker(self.cfg.targets, self.maps.spec, self.home)
         self.metrics.reset()
         self.waypoint, self.path, self.exploration_done, self.progress = None, None, False, None
-        self.visited = []
+        self.visited, self.empty_decisions, self.scan_until_ns, self.local_failures = [], 0, 0, 0
         self.log("info", f"{self.mission_id} accepted: {params}")
         self._act(actions)
         return {

@@ -4,7 +4,7 @@ A waypoint is rejected when it leaves the geofence, lies in an obstacle or in sp
 reach, turns back (its bearing is more than `turn_back_deg` from both the heading and the chain's
 trend), or deviates from the trend (more than `off_trend_deg` off it and more than `off_trend_m` from
 the trend line). The trend is the direction from the vehicle to the next uncovered centroid of the
-chain; without one, only the geometric checks apply. Each rejection is a deviation, sends corrective
+chain not already reached or rejected; without one, only the geometric checks apply. Each rejection is a deviation, sends corrective
 feedback to the planner and asks again, at most `max_retries` times. Pure.
 """
 
@@ -29,7 +29,13 @@ def _angle(a: float, b: float) -> float:
 
 
 def chain_trend(ctx: DecisionContext) -> float | None:
-    nxt = next((t for t in ctx.chain if not t.covered), None)
+    """Bearing to the next uncovered track the planner may still go for (not one already reached or just
+    rejected), or None."""
+    done = ctx.visited + ctx.rejected
+    nxt = next(
+        (t for t in ctx.chain if not t.covered and not any(math.hypot(t.x - a, t.y - b) < 1.0 for a, b in done)),
+        None,
+    )
     if nxt is None or math.hypot(nxt.x - ctx.pose.x, nxt.y - ctx.pose.y) < 1e-6:
         return None
     return math.atan2(nxt.y - ctx.pose.y, nxt.x - ctx.pose.x)

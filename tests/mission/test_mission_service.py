@@ -56,8 +56,9 @@ def ask(bus: Any, name: str, body: dict[str, Any] | None = None) -> dict[str, An
 class FakeVehicle:
     """Publishes vehicle/state, nav/pose and perception/bev at 10 Hz; serves vehicle/cmd/*."""
 
-    def __init__(self, bus: Any):
+    def __init__(self, bus: Any, blind: bool = False):
         self.bus, self.armed, self.mode, self.depth = bus, False, "MANUAL", 0.0
+        self.blind = blind  # BEV frames that observe nothing: no frontier, nothing to go for
         self.calls: list[tuple[str, dict[str, Any]]] = []
         self.stop = threading.Event()
         for name in ("arm", "disarm", "hold", "surface"):
@@ -75,8 +76,9 @@ class FakeVehicle:
 
     def run(self) -> None:
         fields = {f: np.zeros(bev_grid.DEFAULT_GRID.shape, np.float32) for f in bev_grid.FIELDS}
-        fields["observability"][:] = 1.0
-        fields["structure"][40:44, 30:34] = 1.0  # a post 4 m ahead
+        if not self.blind:
+            fields["observability"][:] = 1.0
+            fields["structure"][40:44, 30:34] = 1.0  # a post 4 m ahead
         while not self.stop.is_set():
             now = time.time_ns()
             if self.armed and self.depth < 1.0:
@@ -186,3 +188,29 @@ def test_a_restart_mid_mission_reloads_the_maps_and_comes_back_paused(router, bu
         veh.thread.join(5)
         proc.terminate()
         proc.wait(15)
+
+
+def test_with_nothing_to_go_for_the_vehicle_scans_before_calling_exploration_complete(mission_proc, bus_client) -> None:  # type: ignore[no-untyped-def]
+    bus, obs_bus = bus_client(), bus_client()
+    got: dict[str, list[Any]] = {"cmd/setpoint": [], "mission/log": []}
+    for topic in got:
+        obs_bus.subscribe(topic, lambda t, m, _r: got[t].append(m))
+    veh = FakeVehicle(bus, blind=True)
+    veh.thread.start()
+    try:
+        ask(bus, "mission/cmd/status")
+        assert wait_for(lambda: ask(bus, "mission/cmd/start", {"time_limit_s": 120}).get("ok"), 30, 0.5)
+        assert wait_for(lambda: ask(bus, "mission/cmd/status")["state"] == "EXPLORING", 30)
+
+        def turning() -> bool:
+            return any(
+                sp.yaw_rate and sp.yaw_rate > 0.1 and sp.velocity and abs(sp.velocity[0]) + abs(sp.velocity[1]) < 1e-9
+                for sp in list(got["cmd/setpoint"])
+            )
+
+        assert wait_for(turning, 30)  # a turn on the spot: the look-around
+        assert any("scanning" in str(m) for m in got["mission/log"])
+        assert ask(bus, "mission/cmd/status")["state"] == "EXPLORING"  # not yet "exploration complete"
+    finally:
+        veh.stop.set()
+        veh.thread.join(5)

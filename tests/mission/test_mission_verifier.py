@@ -145,3 +145,20 @@ def test_offline_planner_approaches_a_centroid_in_blocked_space_from_free_space(
     cell = SPEC.cell_of(wp.x, wp.y)
     assert cell is not None and c.reach[cell] and math.hypot(wp.x - 3.5, wp.y) <= 1.0
     assert check((wp.x, wp.y), c) == "ok"
+
+
+def test_a_reached_target_is_not_offered_again_and_no_longer_sets_the_trend() -> None:
+    planner = OfflinePlanner(PlannerConfig())
+    c = ctx(CHAIN, explored=(-5.0, -5.0, 5.0, 5.0))
+    first = planner.propose(c)
+    assert first is not None and first.source == "chain" and (first.x, first.y) == (2.0, 2.0)
+    # the vehicle got there (its track drifted a little since): the next one along the chain, not the same
+    c2 = ctx([Track(1, 2.3, 2.1), *CHAIN[1:]], explored=(-5.0, -5.0, 5.0, 5.0))
+    c2.visited.append((first.x, first.y))
+    nxt = planner.propose(c2)
+    assert nxt is not None and math.hypot(nxt.x - 5.0, nxt.y - 3.0) < 1.0
+    # a waypoint toward the south-east deviates from the trend to #1, but #1 is reached: the trend is #2's
+    c3 = ctx([Track(1, 0.0, 3.0), Track(2, 3.0, -3.0)])
+    assert check((2.0, -2.0), c3) == "off_trend"
+    c3.visited.append((0.0, 3.0))
+    assert check((2.0, -2.0), c3) == "ok"
