@@ -1,18 +1,21 @@
 """Ground truth: per-frame BEV labels two independent ways, their agreement, true world maps, and SimTruth.
 
 Labels live on bus/bev_grid.py's grid in the `bev` frame (camera position, camera heading, horizontal). Both
-methods measure the visible surface area per cell and class; one rule (`threshold`: area > MIN_AREA_M2) then
-labels a cell *structure* / *target* (visible area of that class) and *observed* (of any surface).
+methods measure the visible *apparent* area per cell and class (the surface area seen, times the cosine of
+its incidence: what the camera's pixels cover, across the line of sight); one rule (`threshold`: area >
+MIN_AREA_M2) then labels a cell *structure* / *target* (visible area of that class) and *observed* (of any
+surface). Apparent area needs no surface normal in the render, and it makes an edge-on surface count
+(almost) nothing in both methods without a cut-off.
 
 - From the renders (`render_areas`): every depth pixel is lifted to 3-D with the intrinsics and the camera pose,
-  classified by the segmentation render, and carries its area on the surface; samples between it and its
-  same-class neighbours (¼, ½, ¾) share it, and at class or depth edges the pixel extends half a pixel.
+  classified by the segmentation render, and covers (z/fx)(z/fy)·cos θ, spread over RENDER_SUB² sub-pixel
+  samples laid on the local surface (image-space derivatives from same-surface neighbours).
 - From the geometry (`GeometryLabeler.areas`): aim points on the analytic top surface of every cell (2×2 per
-  cell, 4×4 near targets: seabed, target tops, structure tops) and points every 4 cm on each structure's surface
-  are tested by MuJoCo ray casting (mj_multiRay) from the camera. A top-surface aim is seen if the first hit
-  lies in its cell; a structure surface point if the ray reaches it and meets the surface less edge-on than
-  GRAZING_COS; points outside the camera frustum are not seen. Classes come from the hit geom, never from the
-  renders.
+  cell, 4×4 near targets: seabed, target tops, structure tops) and points every 2.5 cm on each structure's and
+  target's surface, each standing for its share of the surface's area, are tested by MuJoCo ray casting
+  (mj_multiRay) from the camera. A top-surface aim is seen if the first hit lies in its cell; a surface point
+  if the first hit is the point itself. Incidence from the hit normal MuJoCo returns; points outside the camera
+  frustum are not seen. Classes come from the hit geom, never from the renders.
 """
 
 from __future__ import annotations
@@ -27,13 +30,11 @@ from sim_shim.mj import mujoco
 from sim_shim.vehicle_mujoco import mj_to_ned, ned_to_mj
 from sim_shim.worlds.mjcf import SEG_SEABED, SEG_STRUCTURE, SEG_TARGET, seg_class_of_name
 from sim_shim.worlds.model import World
-from sim_shim.worlds.surface import world_points
+from sim_shim.worlds.surface import world_samples
 
-SURFACE_SPACING_M = 0.04  # structure surface sampling for the geometry labels
-SURFACE_TOL_M = 0.01
+SURFACE_SPACING_M = 0.025  # structure and target surface sampling for the geometry labels
+SURFACE_TOL_M = 0.01  # a surface point is seen when the first hit is this close to it
 TARGET_SUB = 4  # top-surface samples per cell side near targets (2 elsewhere)
-GRAZING_COS = 0.1
-# a surface seen this edge-on covers no pixel: not seen (silhouette slivers)
 MIN_AREA_M2 = 0.0005  # a cell is labelled when its visible area of the field exceeds this (5 % of a cell)
 
 
@@ -73,78 +74,51 @@ def threshold(areas: dict[str, np.ndarray], min_area_m2: float | None = None) ->
     return {f: (v > a).astype(np.uint8) for f, v in areas.items()}
 
 
+RENDER_SUB = 3  # sub-pixel samples per pixel side in the render-based labels
+
+
 def render_areas(depth: np.ndarray, seg: np.ndarray, fx: float, fy: float, cx: float, cy: float,
                  cam_pos: np.ndarray, r_opt: np.ndarray, grid: BevGrid = DEFAULT_GRID) -> dict[str, np.ndarray]:
-    """Visible surface area per cell and field from the depth and segmentation renders alone."""
+    """Visible (apparent) area per cell and field from the depth and segmentation renders alone.
+
+    Each pixel covers (z/fx)(z/fy)·cos θ across its line of sight (θ the ray's off-axis angle). That area is
+    spread over RENDER_SUB² samples on the pixel's own footprint, placed on the local surface: the pixel's
+    3-D point plus sub-pixel offsets along the surface's image-space derivatives, taken from the neighbours on
+    the same surface (central where both sides are, one-sided where one is) or, with none, across the line of
+    sight at the pixel's own depth."""
     h, w = depth.shape
-    u = np.arange(w) + 0.5
-    v = np.arange(h) + 0.5
-    uu, vv = np.meshgrid(u, v)
+    uu, vv = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
     z = np.where(np.isfinite(depth), depth, np.nan)
     ray = np.stack([(uu - cx) / fx, (vv - cy) / fy, np.ones_like(uu)], axis=-1)
     pts = (ray * z[..., None]) @ r_opt.T + cam_pos  # NED
     cls = np.where(np.isfinite(depth), seg, 0)
-    # each pixel's area on the surface, with the normal from the neighbouring pixels on the same surface (none
-    # known: seen face on)
-    links = []
-    for axis in (0, 1):
-        a = pts[:-1] if axis == 0 else pts[:, :-1]
-        b = pts[1:] if axis == 0 else pts[:, 1:]
-        ca = cls[:-1] if axis == 0 else cls[:, :-1]
-        cb = cls[1:] if axis == 0 else cls[:, 1:]
-        za = z[:-1] if axis == 0 else z[:, :-1]
-        zb = z[1:] if axis == 0 else z[:, 1:]
-        same = (ca == cb) & (ca > 0) & (np.abs(za - zb) < 0.08 * np.fmin(za, zb) + 0.03)
-        pad = ((0, 1), (0, 0)) if axis == 0 else ((0, 0), (0, 1))
-        links.append((a, b, ca, same, np.pad(same, pad), np.pad(b - a, pad + ((0, 0),))))
-    (_, _, _, _, same_v, d_v), (_, _, _, _, same_h, d_h) = links
-    nrm = np.cross(d_h, d_v)
-    ok_n = same_v & same_h
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos = np.abs(np.einsum("ijk,ijk->ij", nrm, ray @ r_opt.T)) / (
-            np.linalg.norm(nrm, axis=-1) * np.linalg.norm(ray, axis=-1))
-    cos = np.where(ok_n & np.isfinite(cos), cos, 1.0)
-    # (z/fx)(z/fy) on a plane facing the image plane; cos θ / cos i on any other (θ the ray's off-axis angle)
-    cos_off = 1.0 / np.linalg.norm(ray, axis=-1)
-    area = np.where(np.isfinite(z), z, 0.0) ** 2 / (fx * fy) * cos_off / np.maximum(cos, GRAZING_COS)
-    area = np.where((cls == SEG_STRUCTURE) & (cos < GRAZING_COS), 0.0, area)  # as the geometry: edge-on, unseen
-    # samples: the pixel centre and, towards each same-surface neighbour (right, down), points at ¼, ½, ¾; the
-    # pixel's area is shared among its samples (a link's share stays at the centre where there is none)
-    n_links = same_v.astype(int) + same_h.astype(int)
-    samples = [(pts.reshape(-1, 3), cls.reshape(-1), (area * (1 + 3 * (2 - n_links)) / 7).reshape(-1))]
-    for a, b, ca, same, _, _ in links:
-        wa = (area[:-1] if a.shape[0] == h - 1 else area[:, :-1])[same] / 7
-        for t in (0.25, 0.5, 0.75):
-            samples.append((a[same] * (1 - t) + b[same] * t, ca[same], wa))
-    # at a class or depth boundary the surface ends between the two pixel centres (at the midpoint on average):
-    # extend the pixel's own surface towards that neighbour by ¼ and ½ pixel, along the step to its neighbour on
-    # the other side when that one is on the same surface, else at its own depth
-    fin = np.isfinite(z) & (cls > 0)
-    for axis, same in ((0, same_v), (1, same_h)):
-        fwd = same  # link pixel → next pixel along axis
-        bwd = np.roll(same, 1, axis=axis)  # link previous pixel → pixel
-        if axis == 0:
-            bwd[0] = False
+    area = np.where(np.isfinite(z), z, 0.0) ** 2 / (fx * fy) / np.linalg.norm(ray, axis=-1)
+    derivs = []
+    for axis, f in ((1, fx), (0, fy)):  # d/du (along columns), d/dv (along rows)
+        nxt = np.roll(pts, -1, axis=axis) - pts
+        prv = pts - np.roll(pts, 1, axis=axis)
+        zn, zp = np.roll(z, -1, axis=axis), np.roll(z, 1, axis=axis)
+        cn, cp = np.roll(cls, -1, axis=axis), np.roll(cls, 1, axis=axis)
+        ok_n = (cn == cls) & (cls > 0) & (np.abs(zn - z) < 0.08 * np.fmin(zn, z) + 0.03)
+        ok_p = (cp == cls) & (cls > 0) & (np.abs(zp - z) < 0.08 * np.fmin(zp, z) + 0.03)
+        if axis == 1:
+            ok_n[:, -1], ok_p[:, 0] = False, False
         else:
-            bwd[:, 0] = False
-        step = np.roll(pts, -1, axis=axis) - pts  # towards next
-        back = pts - np.roll(pts, 1, axis=axis)  # from previous
-        for sign, linked, own_other, opp in ((1, fwd, bwd, back), (-1, bwd, fwd, step)):
-            edge = fin & ~linked
-            sub = ray.copy()
-            if axis == 0:
-                sub[..., 1] += sign * 0.5 / fy
-            else:
-                sub[..., 0] += sign * 0.5 / fx
-            flat = (sub * z[..., None]) @ r_opt.T + cam_pos - pts  # half a pixel at the pixel's own depth
-            g = np.where(own_other[..., None], sign * opp * 0.5, flat)
-            for t in (0.5, 1.0):  # ¼ and ½ pixel
-                samples.append((pts[edge] + t * g[edge], cls[edge], area[edge] / 7))
-    p = np.concatenate([s[0] for s in samples])
-    c = np.concatenate([s[1] for s in samples])
-    wt = np.concatenate([s[2] for s in samples])
-    good = (c > 0) & np.isfinite(p).all(axis=1)
-    p, c, wt = p[good], c[good], wt[good]
+            ok_n[-1], ok_p[0] = False, False
+        step = np.zeros(3)
+        step[axis == 0 and 1 or 0] = 1.0 / f
+        flat = (np.where(np.isfinite(z), z, 0.0)[..., None] * step) @ r_opt.T  # one pixel across the ray
+        both = ok_n & ok_p
+        d = np.where(both[..., None], (nxt + prv) / 2,
+                     np.where(ok_n[..., None], nxt, np.where(ok_p[..., None], prv, flat)))
+        derivs.append(d)
+    du, dv = derivs
+    fin = np.isfinite(z) & (cls > 0)
+    p0, c0, a0, du0, dv0 = pts[fin], cls[fin], area[fin] / RENDER_SUB**2, du[fin], dv[fin]
+    offs = (np.arange(RENDER_SUB) + 0.5) / RENDER_SUB - 0.5
+    p = np.concatenate([p0 + a * du0 + b * dv0 for a in offs for b in offs])
+    c = np.tile(c0, RENDER_SUB**2)
+    wt = np.tile(a0, RENDER_SUB**2)
     yaw = _yaw_of(r_opt)
     x, y = frames.world_to_bev(p[:, 0], p[:, 1], float(cam_pos[0]), float(cam_pos[1]), yaw)
     return _areas(grid, x, y, c, wt)
@@ -165,9 +139,13 @@ class GeometryLabeler:
         self.rov_body = model.body("rov").id
         # structure surfaces, sampled once: (N, 3) NED points
         self.all_parts = [p for s in world.structures for p in s.parts] + [p for t in world.targets for p in t.parts]
-        pts = [world_points(p, SURFACE_SPACING_M) for s in world.structures for p in s.parts]
-        self.struct_pts = np.concatenate(pts) if pts else np.zeros((0, 3))
-        self.struct_w = np.full(len(self.struct_pts), SURFACE_SPACING_M**2)  # the sampling's area per point
+        # every structure's and target's surface, sampled once: (N, 3) NED points, the area each stands for
+        # and its class
+        samples = [(world_samples(p, SURFACE_SPACING_M), SEG_STRUCTURE) for s in world.structures for p in s.parts]
+        samples += [(world_samples(p, SURFACE_SPACING_M), SEG_TARGET) for t in world.targets for p in t.parts]
+        self.struct_pts = np.concatenate([s[0][0] for s in samples]) if samples else np.zeros((0, 3))
+        self.struct_w = np.concatenate([s[0][1] for s in samples]) if samples else np.zeros(0)
+        self.struct_cls = np.concatenate([np.full(len(s[0][1]), s[1]) for s in samples]) if samples else np.zeros(0, int)
         self.group = np.array([1, 1, 1, 0, 1, 1], np.uint8)  # group 3 is the vehicle
 
     def target_zone(self, n: np.ndarray, e: np.ndarray) -> np.ndarray:
@@ -215,7 +193,7 @@ class GeometryLabeler:
         for p in self.all_parts:  # the analytic top surface: seabed, targets and structures, the highest
             d = np.minimum(d, p.top_at(n, e))
         aims = [np.stack([n, e, d], axis=-1)]
-        kinds = [np.zeros(len(n), np.int8)]  # 0 surface aim, 1 structure column aim
+        kinds = [np.zeros(len(n), np.int8)]  # 0 top-surface aim, 1 structure or target surface point
         sx, sy = frames.world_to_bev(self.struct_pts[:, 0], self.struct_pts[:, 1], float(cam_pos[0]),
                                      float(cam_pos[1]), yaw)
         near = (sx > -g.cell_m) & (sx < g.x_max_m + g.cell_m) & (np.abs(sy) < g.y_half_m + g.cell_m)
@@ -224,6 +202,7 @@ class GeometryLabeler:
         aim = np.concatenate(aims)
         kind = np.concatenate(kinds)
         weight = np.concatenate([top_w, self.struct_w[near]])
+        pcls = np.concatenate([np.zeros(len(n), np.int64), self.struct_cls[near]])  # a surface point's own class
         rel = aim - cam_pos
         # frustum: project into the image
         opt = rel @ r_opt  # NED → optical
@@ -232,7 +211,7 @@ class GeometryLabeler:
             u = opt[:, 0] / zc * fx + width / 2
             v = opt[:, 1] / zc * fy + height / 2
         in_view = (zc > 0.05) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
-        aim, kind, rel, weight = aim[in_view], kind[in_view], rel[in_view], weight[in_view]
+        aim, kind, rel, weight, pcls = aim[in_view], kind[in_view], rel[in_view], weight[in_view], pcls[in_view]
         dist_aim = np.linalg.norm(rel, axis=1)
         vec = ned_to_mj(rel / dist_aim[:, None])
         nray = len(vec)
@@ -242,7 +221,8 @@ class GeometryLabeler:
         if nray:
             mujoco.mj_multiRay(self.model, data, ned_to_mj(cam_pos), np.ascontiguousarray(vec.ravel()), self.group, 1,
                                self.rov_body, geomid, dist, normal, nray, 60.0)
-        facing = np.abs(np.einsum("ij,ij->i", normal.reshape(-1, 3), vec)) >= GRAZING_COS
+        nrm = normal.reshape(-1, 3)
+        cos_i = np.abs(np.einsum("ij,ij->i", nrm, vec))  # the hit surface against the line of sight
         hit = geomid >= 0
         cls = np.where(hit, self.geom_class[np.clip(geomid, 0, None)], 0)
         hitp = cam_pos + rel / dist_aim[:, None] * np.where(hit, dist, 0)[:, None]
@@ -250,15 +230,20 @@ class GeometryLabeler:
         ax, ay = frames.world_to_bev(aim[:, 0], aim[:, 1], float(cam_pos[0]), float(cam_pos[1]), yaw)
         hr, hc, hok = g.cell_of(hx, hy)
         ar, ac, aok = g.cell_of(ax, ay)
-        # a top-surface aim is seen when the first hit lies in the aimed cell; a structure surface point when the
-        # ray reaches it (nothing nearer than it by more than the tolerance)
+        # a top-surface aim is seen when the first hit lies in the aimed cell; a surface point when the first hit
+        # is the point itself (within the tolerance) on a part of its own class: a ray that grazes past its part
+        # and ends on something behind it has not seen it
         top_vis = (kind == 0) & hit & (cls > 0) & hok & aok & (hr == ar) & (hc == ac)
-        surf_vis = (kind == 1) & hit & (cls == SEG_STRUCTURE) & (dist >= dist_aim - SURFACE_TOL_M) & facing
+        surf_vis = (kind == 1) & hit & (cls == pcls) & (np.abs(dist - dist_aim) <= SURFACE_TOL_M)
         vis = top_vis | surf_vis
+        # apparent area, as the render measures it: a top aim stands for its share of the cell's horizontal
+        # area, i.e. 1/|n_z| of surface, a structure point for its share of the surface; either times cos i
+        weight = weight * cos_i / np.where(kind == 0, np.maximum(np.abs(nrm[:, 2]), 0.05), 1.0)
         out = _areas(g, ax[vis], ay[vis], cls[vis], weight[vis])
-        # structure area from the structure surface points alone (top aims on a structure would count it twice)
-        sv = surf_vis
-        out["structure"] = _area(g, ax[sv], ay[sv], weight[sv])
+        # structure and target areas from their surface points alone (top aims on them would count them twice)
+        for field, c in (("structure", SEG_STRUCTURE), ("target", SEG_TARGET)):
+            sv = surf_vis & (pcls == c)
+            out[field] = _area(g, ax[sv], ay[sv], weight[sv])
         return out
 
 
