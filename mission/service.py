@@ -354,9 +354,19 @@ class MissionService(Service):
         pose = latest[1]
         if self._active():
             newly = self.tracker.update_coverage(pose.x, pose.y, self.maps.observed_now)
-            if newly and self.waypoint is not None and self.waypoint.source == "chain" and self._decision is None:
+            wp = self.waypoint
+            if (
+                wp is not None
+                and wp.source == "chain"
+                and self._decision is None
+                and any(
+                    math.hypot(t.x - wp.x, t.y - wp.y) <= self.cfg.planner.approach_m + 0.5
+                    for t in (self.tracker.tracks.get(i) for i in newly)
+                    if t is not None
+                )
+            ):
                 # The target this waypoint went for is seen now: its job is done, choose the next one.
-                self.visited.append((self.waypoint.x, self.waypoint.y))
+                self.visited.append((wp.x, wp.y))
                 self.request_decision("covered")
             if (
                 self.metrics.truth_seen
@@ -414,6 +424,8 @@ class MissionService(Service):
             self.count("stuck")
             self.progress = (now, dist)
             if not returning:
+                if self.waypoint is not None:
+                    self.visited.append((self.waypoint.x, self.waypoint.y))  # not offered again
                 self.request_decision("stuck")
         clr, _free = self._free()
         fwd = math.cos(pose.yaw) * self.vel_ne[0] + math.sin(pose.yaw) * self.vel_ne[1]
