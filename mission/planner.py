@@ -52,6 +52,7 @@ class DecisionContext:
     feedback: list[str] = field(default_factory=list)  # verifier feedback, newest last
     rejected: list[tuple[float, float]] = field(default_factory=list)
     visited: list[tuple[float, float]] = field(default_factory=list)  # waypoints already reached
+    approach_m: float = 0.8  # a target counts as approachable when a reachable cell lies this close to it
     image_png: bytes | None = None  # filled by the caller for backends that look at the map
 
     def task_text(self) -> str:
@@ -121,7 +122,7 @@ class OfflinePlanner(Planner):
         for i, t in enumerate(ctx.chain):
             if t.covered:
                 continue
-            xy = approach(ctx, t.x, t.y, self.cfg.approach_m)
+            xy = approach(ctx, t.x, t.y, ctx.approach_m)
             if xy is not None and not _near_any(*xy, ctx.rejected + ctx.visited, 1.0):
                 return Waypoint(*xy, "chain", f"next uncovered target #{i + 1}")
         return nearest_frontier(ctx, self.cfg.min_frontier_m)

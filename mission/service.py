@@ -253,6 +253,7 @@ class MissionService(Service):
         ctx = DecisionContext(
             pose, reason, chain, self.maps.spec, free, reach, self.maps.explored_mask(), self._geofence(),
             visited=list(self.visited),
+            approach_m=self.cfg.planner.approach_m,
         )
         if self.planner.name != "offline":
             img = render.render(

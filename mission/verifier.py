@@ -4,8 +4,9 @@ A waypoint is rejected when it leaves the geofence, lies in an obstacle or in sp
 reach, turns back (its bearing is more than `turn_back_deg` from both the heading and the chain's
 trend), or deviates from the trend (more than `off_trend_deg` off it and more than `off_trend_m` from
 the trend line). The trend is the direction from the vehicle to the next uncovered centroid of the
-chain not already reached or rejected; without one, only the geometric checks apply. Each rejection is a deviation, sends corrective
-feedback to the planner and asks again, at most `max_retries` times. Pure.
+chain that the planner may still go for (approachable, not already reached or rejected); without one,
+only the geometric checks apply. Each rejection is a deviation, sends corrective feedback to the
+planner and asks again, at most `max_retries` times. Pure.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import math
 from dataclasses import dataclass, field
 
 from mission.config import VerifierConfig
-from mission.planner import DecisionContext, Planner, Waypoint
+from mission.planner import DecisionContext, Planner, Waypoint, approach
 
 
 @dataclass
@@ -29,11 +30,17 @@ def _angle(a: float, b: float) -> float:
 
 
 def chain_trend(ctx: DecisionContext) -> float | None:
-    """Bearing to the next uncovered track the planner may still go for (not one already reached or just
-    rejected), or None."""
+    """Bearing to the next uncovered track the planner may still go for: approachable, and not one already
+    reached or just rejected. None when there is none (then only the geometric checks apply)."""
     done = ctx.visited + ctx.rejected
     nxt = next(
-        (t for t in ctx.chain if not t.covered and not any(math.hypot(t.x - a, t.y - b) < 1.0 for a, b in done)),
+        (
+            t
+            for t in ctx.chain
+            if not t.covered
+            and not any(math.hypot(t.x - a, t.y - b) < 1.0 for a, b in done)
+            and approach(ctx, t.x, t.y, ctx.approach_m) is not None
+        ),
         None,
     )
     if nxt is None or math.hypot(nxt.x - ctx.pose.x, nxt.y - ctx.pose.y) < 1e-6:

@@ -140,7 +140,8 @@ def test_offline_planner_has_nothing_when_all_is_explored_and_covered() -> None:
 
 def test_offline_planner_approaches_a_centroid_in_blocked_space_from_free_space() -> None:
     c = ctx([Track(1, 3.5, 0.0)])  # a target on top of the block
-    wp = OfflinePlanner(PlannerConfig(approach_m=1.0)).propose(c)
+    c.approach_m = 1.0
+    wp = OfflinePlanner(PlannerConfig()).propose(c)
     assert wp is not None and wp.source == "chain"
     cell = SPEC.cell_of(wp.x, wp.y)
     assert cell is not None and c.reach[cell] and math.hypot(wp.x - 3.5, wp.y) <= 1.0
@@ -162,3 +163,11 @@ def test_a_reached_target_is_not_offered_again_and_no_longer_sets_the_trend() ->
     assert check((2.0, -2.0), c3) == "off_trend"
     c3.visited.append((0.0, 3.0))
     assert check((2.0, -2.0), c3) == "ok"
+
+
+def test_the_trend_ignores_a_target_nothing_reachable_leads_to() -> None:
+    # #1 sits inside the closed room (unreachable): the trend is #2's, so a frontier toward #2 is fine
+    c = ctx([Track(1, -5.0, 5.0), Track(2, 5.0, -4.0)], walls=True)
+    assert check((3.0, -3.0), c) == "ok"
+    c2 = ctx([Track(1, -5.0, 5.0), Track(2, 5.0, -4.0)], walls=False)  # #1 reachable: the same point is off trend
+    assert check((3.0, -3.0), c2) == "off_trend"
