@@ -56,8 +56,15 @@ def run_all(worlds: list[str], frontends: list[str], time_limit_s: float, speed:
     return [done[c] for c in cases]
 
 
+def measured(r: dict[str, Any]) -> bool:
+    """A run whose mission reported its metrics: ended (DONE, ABORTED) or cut at the dry run's own limit while
+    it was still on its way home (RETURNING, SURFACING: exploring had ended at the time limit, so its coverage
+    is final). FAILED runs (the stack did not come up) have no metrics."""
+    return r.get("state") not in (None, "FAILED") and "coverage_pct" in r
+
+
 def _mean(rows: list[dict[str, Any]], key: str) -> float:
-    vals = [r[key] for r in rows if r.get("state") in ("DONE", "ABORTED") and key in r]
+    vals = [r[key] for r in rows if measured(r) and key in r]
     return sum(vals) / len(vals) if vals else float("nan")
 
 
@@ -79,7 +86,7 @@ def markdown(rows: list[dict[str, Any]], command: str, time_limit_s: float) -> s
     ]
     for f in dict.fromkeys(r["frontend"] for r in rows):
         fr = [r for r in rows if r["frontend"] == f]
-        ok = [r for r in fr if r.get("state") in ("DONE", "ABORTED")]
+        ok = [r for r in fr if measured(r)]
         lines.append(
             f"| {f} | {len(ok)}/{len(fr)} | {_mean(fr, 'coverage_pct'):.1f} | {_mean(fr, 'time_s'):.0f} |"
             f" {sum(r.get('collisions', 0) for r in ok)} | {_mean(fr, 'vlm_calls'):.0f} |"
@@ -90,7 +97,7 @@ def markdown(rows: list[dict[str, Any]], command: str, time_limit_s: float) -> s
               " deviations | explored m² | real-time factor |",
               "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
-        if r.get("state") in ("DONE", "ABORTED"):
+        if measured(r):
             lines.append(
                 f"| {r['world']} | {r['frontend']} | {r['state']} | {r['coverage_pct']:.1f} |"
                 f" {r['targets_covered']}/{r['targets_total']} | {r['time_s']:.0f} | {r['collisions']} |"
@@ -124,9 +131,10 @@ def figures(rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
         for tg in world.targets:
             ax.add_patch(plt.Circle((tg.position[1], tg.position[0]), tg.radius_m, color="tab:red", alpha=0.3))
         for r in world_rows:
-            if r["world"] != wid or r.get("state") not in ("DONE", "ABORTED"):
+            rec = Path(r.get("run_dir", "")) / "recording.mcap"
+            if r["world"] != wid or not measured(r) or not rec.is_file():
                 continue
-            s = summarize(Path(r["run_dir"]) / "recording.mcap")
+            s = summarize(rec)
             if s["trajectory"]:
                 n = [p[0] for p in s["trajectory"]]
                 e = [p[1] for p in s["trajectory"]]
@@ -156,6 +164,29 @@ def model_digests() -> str:
         digest = hashlib.sha256(p.read_bytes()).hexdigest()[:12] if p.exists() else "missing"
         out.append(f"`{Path(name).name}` sha256 {digest}")
     return ", ".join(out)
+
+
+def save_command(runs_dir: Path, command: str, time_limit_s: float) -> None:
+    (runs_dir / "command.json").write_text(json.dumps({"command": command, "time_limit_s": time_limit_s}))
+
+
+def load_results(runs_dir: Path) -> tuple[list[dict[str, Any]], str, float]:
+    """(rows, command, time limit) of an earlier run, from its runs folder."""
+    res, cmd = runs_dir / "results.json", runs_dir / "command.json"
+    if not res.is_file():
+        raise CliError(f"{res}: no results.json there (run `aquabev bench nav --runs {runs_dir}` first)", 2)
+    rows = _read_json(res)
+    meta = _read_json(cmd) if cmd.is_file() else {}
+    if not isinstance(rows, list) or not all(isinstance(r, dict) and "world" in r and "frontend" in r for r in rows):
+        raise CliError(f"{res}: expected a list of runs with world and frontend", 2)
+    return rows, meta.get("command", f"aquabev bench nav --runs {runs_dir}"), float(meta.get("time_limit_s", 0.0))
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise CliError(f"{path}: not valid JSON ({e})", 2) from None
 
 
 def command_line() -> str:

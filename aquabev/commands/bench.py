@@ -24,6 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     n.add_argument("--speed", type=float, default=0.0, help="simulation speed cap (default 0: as fast as it can)")
     n.add_argument("--runs", default="runs/bench-nav", metavar="DIR", help="where each run's folder goes")
     n.add_argument("--out", default="docs/results", metavar="DIR", help="where the table and figures go")
+    n.add_argument("--report-only", action="store_true",
+                   help="run nothing: rewrite the table and figures from the runs folder's results.json")
     n.set_defaults(func=nav)
 
 
@@ -36,8 +38,8 @@ def nav(args: argparse.Namespace) -> int:
     if args.jobs < 1:
         raise CliError(f"--jobs must be at least 1, found {args.jobs}", 2)
     runs, out = Path(args.runs), Path(args.out)
-    runs.mkdir(parents=True, exist_ok=True)
-    out.mkdir(parents=True, exist_ok=True)
+    if not args.report_only:
+        runs.mkdir(parents=True, exist_ok=True)
     total = len(args.worlds) * len(args.frontends)
     done = [0]
 
@@ -46,8 +48,14 @@ def nav(args: argparse.Namespace) -> int:
         cov = f"{res['coverage_pct']:.1f} %" if "coverage_pct" in res else res.get("error", "")
         con.print(f"[{done[0]}/{total}] {res['world']} {res['frontend']}: {res['state']} {cov} ({res['wall_s']} s)")
 
-    rows = navbench.run_all(args.worlds, args.frontends, args.time_limit, args.speed, runs, progress, args.jobs)
-    (out / "navigation.md").write_text(navbench.markdown(rows, navbench.command_line(), args.time_limit))
+    if args.report_only:
+        rows, command, time_limit = navbench.load_results(runs)
+    else:
+        command, time_limit = navbench.command_line(), args.time_limit
+        navbench.save_command(runs, command, time_limit)
+        rows = navbench.run_all(args.worlds, args.frontends, args.time_limit, args.speed, runs, progress, args.jobs)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "navigation.md").write_text(navbench.markdown(rows, command, time_limit))
     figs = navbench.figures(rows, out)
     con.print(f"wrote {out / 'navigation.md'} and {len(figs)} figures")
     return 0 if all(r.get("state") != "FAILED" for r in rows) else 1
