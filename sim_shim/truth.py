@@ -106,7 +106,7 @@ def render_areas(depth: np.ndarray, seg: np.ndarray, fx: float, fy: float, cx: f
         else:
             ok_n[-1], ok_p[0] = False, False
         step = np.zeros(3)
-        step[axis == 0 and 1 or 0] = 1.0 / f
+        step[1 if axis == 0 else 0] = 1.0 / f
         flat = (np.where(np.isfinite(z), z, 0.0)[..., None] * step) @ r_opt.T  # one pixel across the ray
         both = ok_n & ok_p
         d = np.where(both[..., None], (nxt + prv) / 2,

@@ -239,8 +239,11 @@ def metrics(st: Any) -> dict[str, Any]:
     return stackrun.mission_metrics(st)
 
 
-def follow(bus: Any, prof: Any, f: Follower, mission_id: str, limit_s: float, live: bool) -> str:
-    """Until the started mission ends; returns "ended", "aborted" (Ctrl-C) or "timeout"."""
+def follow(bus: Any, prof: Any, f: Follower, mission_id: str, limit_s: float, live: bool,
+           interrupted: threading.Event | None = None) -> str:
+    """Until the started mission ends; returns "ended", "aborted" (Ctrl-C: `interrupted` set, or a
+    KeyboardInterrupt) or "timeout"."""
+    interrupted = interrupted or threading.Event()
     import contextlib
 
     started = time.monotonic()
@@ -251,7 +254,7 @@ def follow(bus: Any, prof: Any, f: Follower, mission_id: str, limit_s: float, li
         view = Live(live_table(f, started), refresh_per_second=2)
     with view as lv:
         try:
-            while True:
+            while not interrupted.is_set():
                 st = f.status
                 if st is not None and st.state in END_STATES and st.mission_id == mission_id:
                     return "ended"
@@ -259,7 +262,8 @@ def follow(bus: Any, prof: Any, f: Follower, mission_id: str, limit_s: float, li
                     return "timeout"
                 if lv is not None:
                     lv.update(live_table(f, started))
-                time.sleep(0.5)
+                interrupted.wait(0.5)
+            return "aborted"
         except KeyboardInterrupt:
             return "aborted"
 
@@ -274,6 +278,20 @@ def run_script(bus: Any, prof: Any, profile_path: Path, args: argparse.Namespace
         if quiet:
             print(json.dumps(out))
         raise CliError(f"preflight failed ({', '.join(checklist.failed)}): not starting the mission", 1)
+    # From the start request on, Ctrl-C means "abort the mission", wherever it lands (in the start query, before
+    # the follow loop): a flag, not a KeyboardInterrupt that could skip the abort path.
+    import signal
+
+    interrupted = threading.Event()
+    previous = signal.signal(signal.SIGINT, lambda _s, _f: interrupted.set())
+    try:
+        return _start_and_follow(bus, prof, args, out, quiet, interrupted)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _start_and_follow(bus: Any, prof: Any, args: argparse.Namespace, out: dict[str, Any], quiet: bool,
+                      interrupted: threading.Event) -> int:
     f = Follower(bus)
     body: dict[str, Any] = {} if args.time_limit is None else {"time_limit_s": args.time_limit}
     reply = bus.query("mission/cmd/start", body, timeout_s=max(5.0, prof.bus.query_timeout_s))
@@ -287,7 +305,7 @@ def run_script(bus: Any, prof: Any, profile_path: Path, args: argparse.Namespace
     time_limit = float(reply.get("time_limit_s") or (prof.mission.time_limit_s if prof.mission else 900.0))
     ex = prof.mission.executor if prof.mission else None
     limit = time_limit + (ex.returning_timeout_s + ex.surfacing_timeout_s if ex else 240.0) + 60.0
-    how = follow(bus, prof, f, out["mission_id"], limit, live=not quiet)
+    how = follow(bus, prof, f, out["mission_id"], limit, live=not quiet, interrupted=interrupted)
     if how != "ended":
         reason = "operator abort (Ctrl-C)" if how == "aborted" else "mission script time limit"
         out["abort"] = abort(bus, reason, prof.bus.query_timeout_s)

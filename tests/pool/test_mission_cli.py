@@ -51,6 +51,7 @@ class FakeStack:
         self.calls: list[tuple[str, dict[str, Any]]] = []
         self.state, self.mission_id = "IDLE", ""
         self.done_after: float | None = None
+        self.start_delay_s = 0.0  # the start reply comes this late (a Ctrl-C can land while it is awaited)
         self.stop = threading.Event()
         self.bus.declare_alive("vehicle")
         self.bus.declare_alive("mission")
@@ -72,6 +73,7 @@ class FakeStack:
     def answer(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
         self.calls.append((name, body))
         if name == "mission/cmd/start":
+            time.sleep(self.start_delay_s)
             self.state, self.mission_id = "EXPLORING", "mission-test"
             return {"ok": True, "mission_id": self.mission_id, "state": self.state, "time_limit_s": 30.0}
         if name == "mission/cmd/abort":
@@ -160,8 +162,11 @@ def test_starts_follows_and_ends(router: str, stack_factory: Any, tmp_path: Path
     assert "mission/cmd/abort" not in stack.names() and "vehicle/cmd/hold" not in stack.names()
 
 
-def test_ctrl_c_sends_both_aborts(router: str, stack_factory: Any, tmp_path: Path) -> None:
+@pytest.mark.parametrize("when", ["following", "during the start request"])
+def test_ctrl_c_sends_both_aborts(when: str, router: str, stack_factory: Any, tmp_path: Path) -> None:
     stack = stack_factory()
+    if when == "during the start request":
+        stack.start_delay_s = 3.0
     proc = subprocess.Popen(
         [sys.executable, "-m", "aquabev", "mission", "pool", "--profile", str(pool_profile(tmp_path)), "--json"],
         cwd=REPO,
@@ -172,7 +177,7 @@ def test_ctrl_c_sends_both_aborts(router: str, stack_factory: Any, tmp_path: Pat
     )
     try:
         assert wait_for(lambda: "mission/cmd/start" in stack.names(), 60), proc.stderr
-        time.sleep(1.0)  # into the follow loop
+        time.sleep(1.0)  # into the follow loop, or still waiting for the delayed start reply
         proc.send_signal(signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=60)
     finally:
