@@ -145,7 +145,8 @@ class GeometryLabeler:
         samples += [(world_samples(p, SURFACE_SPACING_M), SEG_TARGET) for t in world.targets for p in t.parts]
         self.struct_pts = np.concatenate([s[0][0] for s in samples]) if samples else np.zeros((0, 3))
         self.struct_w = np.concatenate([s[0][1] for s in samples]) if samples else np.zeros(0)
-        self.struct_cls = np.concatenate([np.full(len(s[0][1]), s[1]) for s in samples]) if samples else np.zeros(0, int)
+        self.struct_cls = (np.concatenate([np.full(len(s[0][1]), s[1]) for s in samples]) if samples
+                           else np.zeros(0, int))
         self.group = np.array([1, 1, 1, 0, 1, 1], np.uint8)  # group 3 is the vehicle
 
     def target_zone(self, n: np.ndarray, e: np.ndarray) -> np.ndarray:

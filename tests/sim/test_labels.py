@@ -88,7 +88,8 @@ def test_surface_samples_stand_for_the_surface_area() -> None:
     from sim_shim.worlds.surface import local_samples
 
     def ellipsoid_area(a: float, b: float, c: float) -> float:  # numerically, on a fine (θ, φ) grid
-        th, ph = np.meshgrid(np.linspace(0, np.pi, 1201)[:-1] + np.pi / 2400, np.linspace(0, 2 * np.pi, 2401)[:-1])
+        th, ph = np.meshgrid(np.linspace(0, np.pi, 1201)[:-1] + np.pi / 2400,
+                             np.linspace(0, 2 * np.pi, 2401)[:-1])
         st, ct, sp, cp = np.sin(th), np.cos(th), np.sin(ph), np.cos(ph)
         n = np.stack([b * c * st**2 * cp, a * c * st**2 * sp, a * b * st * ct])
         return float(np.linalg.norm(n, axis=0).sum() * (np.pi / 1200) * (2 * np.pi / 2400))
@@ -96,11 +97,13 @@ def test_surface_samples_stand_for_the_surface_area() -> None:
     cases = [
         (Part("ellipsoid", (0, 0, 0), (0.5, 0.3, 0.12), 0.0, (1, 1, 1, 1), "rock"), ellipsoid_area(0.5, 0.3, 0.12)),
         (Part("sphere", (0, 0, 0), (0.2,), 0.0, (1, 1, 1, 1), "balloon"), 4 * math.pi * 0.04),
-        (Part("cylinder", (0, 0, 0), (0.3, 0.035), 0.0, (1, 1, 1, 1), "bed"), 2 * math.pi * 0.3 * 0.07 + math.pi * 0.09),
+        (Part("cylinder", (0, 0, 0), (0.3, 0.035), 0.0, (1, 1, 1, 1), "bed"),
+         2 * math.pi * 0.3 * 0.07 + math.pi * 0.09),
         (Part("capsule", (0, 0, 0), (0.05, 0.4), 0.0, (1, 1, 1, 1), "coral"),
          2 * math.pi * 0.05 * 0.8 + 2 * math.pi * 0.0025),
         # sides and top (the bottom rests on the floor and is not sampled); MuJoCo sizes are half sizes
-        (Part("box", (0, 0, 0), (0.05, 0.6, 0.8), 0.0, (1, 1, 1, 1), "wall"), 8 * (0.05 * 0.8 + 0.6 * 0.8) + 4 * 0.05 * 0.6),
+        (Part("box", (0, 0, 0), (0.05, 0.6, 0.8), 0.0, (1, 1, 1, 1), "wall"),
+         8 * (0.05 * 0.8 + 0.6 * 0.8) + 4 * 0.05 * 0.6),
     ]
     for part, area in cases:
         pts, w = local_samples(part, 0.025)
