@@ -4,39 +4,24 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from tests.conftest import REPO, child_env, wait_for
-from tests.sim.test_truth_images import sim_profile
+from tests.conftest import REPO, child_env
+from tests.sim.simproc import Collector, run_sim_until, sim_profile
 
 
 def test_service_publishes_clock_camera_and_truth(router: str, bus_client, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    bus = bus_client()
-    got: dict[str, list] = {"sim/clock": [], "camera/image": [], "sim/truth": [], "camera/calibration": []}
-    lock = threading.Lock()
-
-    def on(topic: str, msg, _recv: int) -> None:  # type: ignore[no-untyped-def]
-        with lock:
-            got[topic].append(msg)
-
-    for t in got:
-        bus.subscribe(t, on)
+    c = Collector(bus_client(), ("sim/clock", "camera/image", "sim/truth", "camera/calibration"))
+    got = c.got
     prof = sim_profile(tmp_path, truth_images=False)  # no embedded sonar emulator on the profile's fixed port
-    proc = subprocess.Popen([sys.executable, "-m", "sim_shim", "--profile", str(prof), "--world", "pool",
-                             "--speed", "0", "--autopilot", "none"], cwd=REPO,
-                            env=child_env(router), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        assert wait_for(lambda: len(got["camera/image"]) >= 5 and len(got["sim/truth"]) >= 3, timeout_s=90), (
-            {k: len(v) for k, v in got.items()})
-    finally:
-        proc.terminate()
-        out, _ = proc.communicate(timeout=30)
-    assert proc.returncode == 0, out
-    with lock:
+    ok, rc, out = run_sim_until(router, prof, lambda: c.count("camera/image") >= 5 and c.count("sim/truth") >= 3, 90,
+                                "--world", "pool", "--speed", "0", "--autopilot", "none")
+    assert ok, {k: len(v) for k, v in got.items()}
+    assert rc == 0, out
+    with c.lock:
         clocks = [m.stamp_ns for m in got["sim/clock"]]
         img = got["camera/image"][-1]
         truth = got["sim/truth"][-1]

@@ -3,50 +3,26 @@ with camera/image's stamps, and the latched sim/world_maps where the world's str
 
 from __future__ import annotations
 
-import subprocess
-import sys
-import threading
 from pathlib import Path
 
 import numpy as np
 
-from tests.conftest import REPO, child_env, wait_for
-
-
-def sim_profile(tmp: Path, **sim: object) -> Path:
-    from aquabev import profile as profile_mod
-
-    out = tmp / "sim_truth.toml"
-    profile_mod.derive("sim", {"sim": {"sonar_emulator": "", "autopilot": "none", "speed": 0.0, **sim}}, out)
-    return out
+from tests.sim.simproc import Collector, run_sim_until, sim_profile
 
 
 def test_truth_images_and_world_maps(router: str, bus_client, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     from sim_shim.truth_msgs import grid_fields
     from sim_shim.worlds import make_world
 
-    bus = bus_client()
     topics = ("camera/image", "sim/depth", "sim/segmentation", "sim/world_maps")
-    got: dict[str, list] = {t: [] for t in topics}
-    lock = threading.Lock()
-
-    def on(topic: str, msg, _recv: int) -> None:  # type: ignore[no-untyped-def]
-        with lock:
-            got[topic].append(msg)
-
-    for t in topics:
-        bus.subscribe(t, on)
+    c = Collector(bus_client(), topics)
+    got = c.got
     prof = sim_profile(tmp_path, world="L-2", truth_images=True)
-    proc = subprocess.Popen([sys.executable, "-m", "sim_shim", "--profile", str(prof)], cwd=REPO,
-                            env=child_env(router), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        assert wait_for(lambda: len(got["sim/segmentation"]) >= 6 and got["sim/world_maps"], timeout_s=120), (
-            {k: len(v) for k, v in got.items()})
-    finally:
-        proc.terminate()
-        out, _ = proc.communicate(timeout=30)
-    assert proc.returncode == 0, out
-    with lock:
+    ok, rc, out = run_sim_until(router, prof, lambda: c.count("sim/segmentation") >= 6 and c.count("sim/world_maps"),
+                                120)
+    assert ok, {k: len(v) for k, v in got.items()}
+    assert rc == 0, out
+    with c.lock:
         stamp = {t: {m.timestamp.ToNanoseconds(): m for m in got[t]} for t in topics[:3]}
         wm = got["sim/world_maps"][0]
     common = set(stamp["camera/image"]) & set(stamp["sim/depth"]) & set(stamp["sim/segmentation"])
@@ -84,20 +60,8 @@ def test_truth_images_and_world_maps(router: str, bus_client, tmp_path: Path) ->
 
 
 def test_truth_images_off_by_default(router: str, bus_client, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    bus = bus_client()
-    got: dict[str, int] = {"camera/image": 0, "sim/depth": 0}
-
-    def on(topic: str, _msg, _recv: int) -> None:  # type: ignore[no-untyped-def]
-        got[topic] += 1
-
-    for t in got:
-        bus.subscribe(t, on)
+    c = Collector(bus_client(), ("camera/image", "sim/depth"))
     prof = sim_profile(tmp_path, world="pool", truth_images=False)
-    proc = subprocess.Popen([sys.executable, "-m", "sim_shim", "--profile", str(prof)], cwd=REPO,
-                            env=child_env(router), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        assert wait_for(lambda: got["camera/image"] >= 5, timeout_s=90), got
-    finally:
-        proc.terminate()
-        proc.communicate(timeout=30)
-    assert got["sim/depth"] == 0
+    ok, _rc, _out = run_sim_until(router, prof, lambda: c.count("camera/image") >= 5, 90)
+    assert ok, {k: len(v) for k, v in c.got.items()}
+    assert c.count("sim/depth") == 0
