@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import threading
@@ -20,7 +21,7 @@ import numpy as np
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 
 from bus import bev_grid
-from tests.conftest import REPO, child_env, wait_for
+from tests.conftest import REPO, child_env, stop_process, wait_for
 from tests.perception.test_bev import jpeg_msg
 
 DATA = REPO / "tests/data/perception"
@@ -58,16 +59,6 @@ def start(endpoint: str, model: Path | None, frontend: str | None = None) -> sub
         stderr=subprocess.STDOUT,
         text=True,
     )
-
-
-def stop(proc: subprocess.Popen[str]) -> str:
-    proc.terminate()
-    try:
-        out, _ = proc.communicate(timeout=20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, _ = proc.communicate()
-    return out
 
 
 def send_until(bus: Any, msg_for: Any, done: Any, timeout_s: float = 60.0) -> bool:
@@ -125,7 +116,7 @@ def test_service_turns_a_recorded_frame_into_the_reference_grid(router: str, bus
         assert base + 5000 not in lis.stamps()
         assert proc.poll() is None
     finally:
-        out = stop(proc)
+        out = stop_process(proc, signal.SIGTERM, 20)[1]
     assert "Traceback" not in out, out
 
 
@@ -151,5 +142,5 @@ def test_missing_model_is_an_error_state_that_recovers(router: str, bus_client: 
         shutil.copy(SHIPPED, model)  # the retry (model_retry_s) picks it up
         assert send_until(bus, lambda i: frame(2000 + i), lambda: lis.grids, 60)
     finally:
-        out = stop(proc)
+        out = stop_process(proc, signal.SIGTERM, 20)[1]
     assert "no such model file" in out and "Traceback" not in out

@@ -4,7 +4,6 @@ and unicast UDP on loopback and a real Zenoh router: sonar/points lie on the sim
 from __future__ import annotations
 
 import math
-import signal
 import subprocess
 import sys
 import threading
@@ -12,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tests.conftest import REPO, child_env, free_port, wait_for
+from tests.conftest import REPO, child_env, free_port, stop_process, wait_for
 
 
 def _rot(q: tuple[float, float, float, float]) -> np.ndarray:
@@ -28,16 +27,6 @@ def _points(pc) -> np.ndarray:  # type: ignore[no-untyped-def]
     off = {f.name: f.offset for f in pc.fields}
     raw = np.frombuffer(pc.data, np.uint8).reshape(-1, pc.point_stride)
     return np.stack([raw[:, off[k]:off[k] + 4].copy().view("<f4").ravel() for k in ("x", "y", "z", "range")], 1)
-
-
-def _stop(proc: subprocess.Popen) -> str:
-    proc.send_signal(signal.SIGINT)
-    try:
-        out, _ = proc.communicate(timeout=30)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, _ = proc.communicate()
-    return out
 
 
 def test_driver_reads_the_embedded_emulator(router: str, bus_client, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
@@ -77,8 +66,8 @@ def test_driver_reads_the_embedded_emulator(router: str, bus_client, tmp_path: P
             stamp = pc.timestamp.ToNanoseconds()
             truth = min(got["sim/truth"], key=lambda m: abs(m.stamp_ns - stamp))
     finally:
-        drv_out = _stop(drv)
-        sim_out = _stop(sim)
+        drv_out = stop_process(drv)[1]
+        sim_out = stop_process(sim)[1]
     assert drv.returncode == 0, drv_out
     assert sim.returncode == 0, sim_out
     assert pc.frame_id == "sonar"

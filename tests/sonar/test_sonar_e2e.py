@@ -6,7 +6,6 @@ injected by the emulator and counted by the driver.
 
 from __future__ import annotations
 
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -14,7 +13,7 @@ from pathlib import Path
 import pytest
 import requests
 
-from tests.conftest import REPO, child_env, free_port, wait_for  # noqa: E402
+from tests.conftest import REPO, child_env, free_port, stop_process, wait_for  # noqa: E402
 from tests.sonar.sonar_helpers import CAPTURE  # noqa: E402
 
 
@@ -37,16 +36,6 @@ mount_xyz_m = [0.3, -0.05, 0.12]
 mount_rpy_deg = [0.0, 10.0, 0.0]
 """)
     return p
-
-
-def _stop(proc: subprocess.Popen) -> tuple[int, str]:
-    proc.send_signal(signal.SIGINT)
-    try:
-        out, _ = proc.communicate(timeout=20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, _ = proc.communicate()
-    return proc.returncode, out
 
 
 @pytest.mark.parametrize("mode", ["unicast", "multicast"])
@@ -127,11 +116,11 @@ def test_driver_and_emulator_end_to_end(mode: str, router: str, bus_client, tmp_
         assert stamps == sorted(stamps) or mode == "multicast"
         assert requests.get(f"http://127.0.0.1:{http_port}/api/v1/integration/acoustics/enabled", timeout=5).json()
     finally:
-        rc, out = _stop(drv)
+        rc, out = stop_process(drv, timeout_s=20)
     assert rc == 0, out
     assert "acoustics disabled" in out
     assert requests.get(f"http://127.0.0.1:{http_port}/api/v1/integration/acoustics/enabled", timeout=5).json() is False
-    rc, out = _stop(emu)
+    rc, out = stop_process(emu, timeout_s=20)
     assert rc == 0 and "stopped after" in out
 
 
