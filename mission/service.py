@@ -331,6 +331,11 @@ class MissionService(Service):
                     ),
                 )
 
+    def _leave_waypoint(self) -> None:
+        """Done with the current waypoint (reached, its target seen, or given up on): not offered again."""
+        if self.waypoint is not None:
+            self.visited.append((self.waypoint.x, self.waypoint.y))
+
     def _depth(self) -> float:
         p = self.executor.params
         return p.depth_m if p is not None else self.cfg.depth_m
@@ -367,7 +372,7 @@ class MissionService(Service):
                 )
             ):
                 # The target this waypoint went for is seen now: its job is done, choose the next one.
-                self.visited.append((wp.x, wp.y))
+                self._leave_waypoint()
                 self.request_decision("covered")
             if (
                 self.metrics.truth_seen
@@ -414,8 +419,7 @@ class MissionService(Service):
         if dist <= self.cfg.planner.arrival_radius_m:
             self.send_setpoint(now, pose, depth, 0.0, 0.0)
             if not returning and self._decision is None:
-                if self.waypoint is not None:
-                    self.visited.append((self.waypoint.x, self.waypoint.y))
+                self._leave_waypoint()
                 self.request_decision("arrival")
             return
         pc = self.cfg.planner
@@ -425,8 +429,7 @@ class MissionService(Service):
             self.count("stuck")
             self.progress = (now, dist)
             if not returning:
-                if self.waypoint is not None:
-                    self.visited.append((self.waypoint.x, self.waypoint.y))  # not offered again
+                self._leave_waypoint()
                 self.request_decision("stuck")
         clr, _free = self._free()
         fwd = math.cos(pose.yaw) * self.vel_ne[0] + math.sin(pose.yaw) * self.vel_ne[1]
@@ -444,8 +447,7 @@ class MissionService(Service):
             if not returning and self.local_failures >= pc.local_failure_ticks:
                 # Only a persistent failure is a decision point; one blocked cycle is not.
                 self.local_failures = 0
-                if self.waypoint is not None:
-                    self.visited.append((self.waypoint.x, self.waypoint.y))
+                self._leave_waypoint()
                 self.request_decision("local_failure")
             return
         self.local_failures = 0

@@ -233,12 +233,6 @@ def live_table(f: Follower, started: float) -> Any:
     return t
 
 
-def metrics(st: Any) -> dict[str, Any]:
-    from aquabev import stackrun
-
-    return stackrun.mission_metrics(st)
-
-
 def follow(bus: Any, prof: Any, f: Follower, mission_id: str, limit_s: float, live: bool,
            interrupted: threading.Event | None = None) -> str:
     """Until the started mission ends; returns "ended", "aborted" (Ctrl-C: `interrupted` set, or a
@@ -316,7 +310,9 @@ def _start_and_follow(bus: Any, prof: Any, args: argparse.Namespace, out: dict[s
         while time.monotonic() < end and not (f.status is not None and f.status.state in END_STATES):
             time.sleep(0.2)
     out["ended"] = how
-    out["metrics"] = metrics(f.status)
+    from aquabev import stackrun
+
+    out["metrics"] = stackrun.mission_metrics(f.status)
     if quiet:
         print(json.dumps(out))
     else:

@@ -16,7 +16,6 @@ import argparse
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -30,22 +29,12 @@ TOPICS = ["camera/image", "camera/calibration", "sonar/range_image", "sonar/poin
           "nav/pose", "sim/truth"]
 
 
-def free_port(kind: int = socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def overrides(raw_out: Path, world: str) -> dict[str, Any]:
-    mav, http, udp = free_port(socket.SOCK_DGRAM), free_port(), free_port(socket.SOCK_DGRAM)
-    router = f"tcp/127.0.0.1:{free_port()}"
-    return {
-        "bus": {"router": router},
-        "vehicle": {"connection": f"udpin:127.0.0.1:{mav}"},
-        "sim": {"world": world, "autopilot_mavlink": [f"udpout:127.0.0.1:{mav}"],
-                "sonar_emulator": f"127.0.0.1:{http}", "seed": 0,
-                "sonar_rate_hz": 1.0},
-        "sonar": {"http_port": http, "udp_port": udp},
+    from aquabev.dryrun import port_overrides
+    from aquabev.profile import merge
+
+    return merge(port_overrides(), {
+        "sim": {"world": world, "seed": 0, "sonar_rate_hz": 1.0},
         "processes": [
             {"name": "sim_shim", "module": "sim_shim", "restart": "never"},
             {"name": "vehicle", "module": "vehicle", "restart": "never"},
@@ -53,7 +42,7 @@ def overrides(raw_out: Path, world: str) -> dict[str, Any]:
             {"name": "recorder", "module": "bus.record_service", "args": [str(raw_out), "--topics", *TOPICS],
              "restart": "never"},
         ],
-    }
+    })
 
 
 def drive(bus: Any, seconds: float) -> None:
