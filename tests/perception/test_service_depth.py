@@ -5,6 +5,7 @@ whose partner never comes is a counted skip (`skipped_unmatched`) and never bloc
 from __future__ import annotations
 
 import json
+import signal
 import time
 from pathlib import Path
 from typing import Any
@@ -14,9 +15,9 @@ import numpy as np
 
 from bus import bev_grid, messages
 from perception.depth_frontend import DepthFrontEnd
-from tests.conftest import wait_for
+from tests.conftest import stop_process, wait_for
 from tests.perception.test_depth_frontend import calibration, raw
-from tests.perception.test_service import FRAME, Listener, frame, start, stop
+from tests.perception.test_service import FRAME, Listener, frame, start
 
 
 def counters(lis: Listener) -> dict[str, int]:
@@ -74,7 +75,7 @@ def test_oracle_frontend_matches_depth_and_segmentation_by_stamp(
         assert not {lone + k * 100_000_000 for k in range(8)} & lis.stamps()
         assert proc.poll() is None
     finally:
-        out = stop(proc)
+        out = stop_process(proc, signal.SIGTERM, 20)[1]
     assert "Traceback" not in out, out
 
 
@@ -102,5 +103,5 @@ def test_learned_depth_frontend_takes_targets_from_the_segmentation(router: str,
         assert wait_for(lambda: lis.latency, 10) and lis.latency[0].latency_ms > 0
         assert proc.poll() is None
     finally:
-        out = stop(proc)
+        out = stop_process(proc, signal.SIGTERM, 20)[1]
     assert "Traceback" not in out, out
