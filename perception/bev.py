@@ -9,6 +9,7 @@ time. Bad frames raise FrameError (with a `reason` the service counts); bad mode
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -60,7 +61,16 @@ def sigmoid(x: np.ndarray) -> np.ndarray:
 class BevModel:
     """An onnxruntime session on an exported model, checked against the bus's grid."""
 
-    def __init__(self, path: str | Path, threads: int = 2, grid: BevGrid = DEFAULT_GRID):
+    def __init__(
+        self,
+        path: str | Path,
+        threads: int = 2,
+        grid: BevGrid = DEFAULT_GRID,
+        configure: Callable[[Any], None] | None = None,
+    ):
+        """`configure`, when given, is called with the onnxruntime SessionOptions before the session is
+        made (graph optimisation level, execution mode, session config entries): the regression suite
+        uses it to move the float results the way another CPU would."""
         import onnxruntime as ort
 
         self.path = Path(path)
@@ -71,6 +81,8 @@ class BevModel:
         opts.inter_op_num_threads = 1
         opts.add_session_config_entry("session.intra_op.allow_spinning", "0")  # no busy-waiting between frames
         opts.add_session_config_entry("session.inter_op.allow_spinning", "0")
+        if configure is not None:
+            configure(opts)
         try:
             self.session = ort.InferenceSession(str(self.path), opts, providers=["CPUExecutionProvider"])
         except Exception as e:

@@ -9,13 +9,14 @@ from typing import Any
 import pytest
 
 from tests.regression import lockstep
-from tests.regression.compare import Tolerance, check_against_ref, compare_streams
+from tests.regression.compare import LOCKSTEP, Tolerance, check_against_ref, compare_streams
 
 RECORDING = lockstep.REPO / "tests" / "data" / "regression" / "sim_l1.mcap"
 REF = "sim_l1_lockstep"
-# onnxruntime's float results move in the last bits with threads and CPU kernels; summaries are rounded to
-# 1e-6, so 1e-4 absolute leaves room for that and nothing else. Counts and stamps are exact.
-TOL = Tolerance(abs=1e-4, rel=1e-4, ignore=set())
+# Per-field rules (compare.LOCKSTEP_RULES): stamps, frame counts, track ids and decisions exact; float
+# summaries within 1e-4; counts of thresholded cells within a few cells. test_other_machine.py shows they
+# hold under the onnxruntime settings that move the floats the way another CPU does.
+TOL = LOCKSTEP
 
 
 @pytest.fixture(scope="module")

@@ -20,12 +20,13 @@ from typing import Any
 from aquabev import profile as profile_mod
 from tests.conftest import REPO, child_env, wait_for
 from tests.regression import lockstep
-from tests.regression.compare import REFS, Tolerance, compare_streams
+from tests.regression.compare import LOCKSTEP_RULES, REFS, Tolerance, compare_streams
 
 RECORDING = REPO / "tests" / "data" / "regression" / "sim_l1.mcap"
 SPEED = 1.0
 MIN_FRACTION = 0.8  # the stated window: at least 80 % of the camera frames come out (all, on an idle machine)
-TOL = Tolerance(abs=1e-3, rel=1e-3, ignore=set())  # another process, 2 onnxruntime threads
+# another process, 2 onnxruntime threads: floats within 1e-3, the lockstep rules for exact fields and counts
+TOL = Tolerance(abs=1e-3, rel=1e-3, ignore=set(), rules=LOCKSTEP_RULES)
 
 
 def _health_ok(health: dict[str, Any], names: tuple[str, ...]) -> bool:
