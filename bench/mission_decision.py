@@ -14,10 +14,10 @@ import numpy as np
 from aquabev import profile as profile_mod
 from bus.bev_grid import DEFAULT_GRID
 from mission.config import MapConfig, MissionConfig
+from mission.explorer import plan_path
 from mission.grid import clearance, reachable
 from mission.maps import Pose2D, WorldMaps
 from mission.planner import DecisionContext, OfflinePlanner
-from mission.service import plan_path
 from mission.targets import TargetTracker
 from mission.verifier import Verifier, decide
 

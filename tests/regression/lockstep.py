@@ -1,11 +1,11 @@
 """Lockstep replay: a recording through the perception and mission cores, no bus, no clock.
 
 Messages go through in log-time order. Perception turns each `camera/image` into a `perception/bev` grid
-(BevCore with the shipped model). The mission side does what `mission/service.py` does with its inputs,
-but with the recording's time: `nav/pose` fills the pose history, each BEV frame is fused as soon as the
-history reaches past its stamp (as the service sees it after perception's latency), `sonar/points` marks
-the sonar layer, and every `publish_hz` period of recorded time the target tracker runs and the maps are
-summarised. Outputs are summaries (grid statistics and block means), small enough to commit as
+(BevCore with the shipped model). The mission side is the mission's own core, `mission.explorer.Explorer`,
+driven with the recording's time: `nav/pose` fills the pose history, each BEV frame is fused as soon as
+the history reaches past its stamp, `sonar/points` marks the sonar layer, and every `publish_hz` period
+of recorded time the target tracker runs and the maps are summarised. Outputs are summaries (grid
+statistics and block means), small enough to commit as
 references; stamps are strings so the comparison checks them exactly.
 """
 
@@ -21,8 +21,7 @@ from bus import bev_grid, codec
 from bus.mcap_read import Message, iter_messages
 from mission import convert
 from mission.config import MissionConfig
-from mission.maps import PoseHistory, WorldMaps
-from mission.targets import TargetTracker
+from mission.explorer import Explorer
 from perception.bev import BevCore, BevModel, stamp_of
 
 REPO = Path(__file__).resolve().parents[2]
@@ -65,50 +64,29 @@ class Perception:
 
 
 class Mission:
-    """The mission's map fusion and targets, fed in recorded order (no planner, no executor)."""
+    """The mission's exploration core (`mission.explorer.Explorer`) fed in recorded order: the same object
+    `python -m mission` runs, with decisions inline; no mission is started, so it fuses and tracks only."""
 
     def __init__(self, cfg: MissionConfig):
         self.cfg = cfg
-        self.poses = PoseHistory(cfg.maps.pose_max_gap_s, cfg.maps.pose_history_s)
-        self.maps = WorldMaps(cfg.maps)
-        self.tracker = TargetTracker(cfg.targets, self.maps.spec)
-        self.pending: list[Any] = []  # BEV grids waiting for a pose after their stamp
-        self.covered: list[int] = []
+        self.x = Explorer(cfg, inline=True)
         self.out: dict[str, list[Any]] = {"mission/maps": [], "mission/targets": []}
 
-    def _fuse_ready(self, upto_ns: int | None) -> None:
-        keep = []
-        for g in self.pending:
-            t = g.timestamp.ToNanoseconds()
-            if upto_ns is None or t <= upto_ns:
-                self.maps.add_frame(bev_grid.from_foxglove(g), self.poses.at(t))
-                latest = self.poses.latest()
-                if latest is not None:
-                    p = latest[1]
-                    self.covered += self.tracker.update_coverage(p.x, p.y, self.maps.observed_now)
-            else:
-                keep.append(g)
-        self.pending = keep
+    def on_bev(self, t_ns: int, grid: Any) -> None:
+        self.x.on_bev(grid.timestamp.ToNanoseconds(), bev_grid.from_foxglove(grid), t_ns)
 
     def on_pose(self, m: Message) -> None:
         msg = codec.decode(m.topic, m.data)
-        self.poses.add(msg.stamp_ns, convert.pose_of(msg))
-        latest = self.poses.latest()
-        if latest is not None:
-            self._fuse_ready(latest[0])
+        self.x.on_pose(msg.stamp_ns, convert.pose_of(msg), (float(msg.velocity[0]), float(msg.velocity[1])),
+                       m.log_time_ns)
 
     def on_sonar(self, m: Message) -> None:
         msg = codec.decode(m.topic, m.data)
-        stamp = msg.timestamp.ToNanoseconds()
-        pose = self.poses.at(stamp) or (self.poses.latest() or (0, None))[1]
-        if pose is None:
-            return
-        x, y, z = convert.sonar_to_world(convert.cloud_xyz(msg), pose, self.cfg.maps.sonar_offset_m)
-        self.maps.add_sonar(stamp, x, y, z, pose.z)
+        self.x.on_sonar(msg.timestamp.ToNanoseconds(), convert.cloud_xyz(msg))
 
     def publish(self, t_ns: int) -> None:
-        chain = self.tracker.update(self.maps.target)
-        mp = self.maps
+        chain = self.x.update_targets()
+        mp = self.x.maps
         self.out["mission/maps"].append({
             "t": str(t_ns), "fused": mp.frames_fused, "skipped": mp.frames_skipped,
             "explored_m2": round(mp.explored_area_m2(), 3),
@@ -119,7 +97,7 @@ class Mission:
             "t": str(t_ns),
             "chain": [{"id": t.id, "x": round(t.x, 4), "y": round(t.y, 4), "cells": t.cells,
                        "covered": t.covered} for t in chain],
-            "merged": [list(p) for p in self.tracker.merged],
+            "merged": [list(p) for p in self.x.tracker.merged],
         })
 
 
@@ -148,11 +126,11 @@ def run(path: str | Path, cfg: MissionConfig, perception: Perception | None = No
             mission.publish(next_pub)
             next_pub += period
         if kind == 0:
-            mission.pending.append(item)
+            mission.on_bev(t, item)
         elif item.topic == "nav/pose":
             mission.on_pose(item)
         else:
             mission.on_sonar(item)
-    mission._fuse_ready(None)
+    mission.x.flush()
     mission.publish(next_pub)
     return {"perception/bev": [bev_summary(g) for _t, g in bevs], **mission.out}

@@ -1,0 +1,533 @@
+"""The exploration core: everything the mission decides, as one pure, clock-free object.
+
+Inputs come in with their time (`on_pose`, `on_bev`, `on_sonar`, `on_vehicle`, `on_truth`, the operator
+commands `start`/`abort`/`pause`/`resume`); `step(now)` is the control tick and returns what the adapter
+must do (`Outputs`: the setpoint, vehicle actions, a decision to run, a plan to publish). The maps, the
+target tracker, the executor, decision points, waypoint bookkeeping, the stuck/scan/home logic and the
+MDDP local planner all live here. `mission/service.py` is the thin adapter (subscriptions, timers,
+queryables, worker threads, persistence); the lockstep regression test and the in-process closed loop
+(`mission/closed_loop.py`) drive this same object.
+
+Decisions: the planner may be an HTTP endpoint, so by default a decision is handed out
+(`Outputs.decision`, a `DecisionContext`) for the adapter to run with `run_decision` on a worker thread,
+and its result comes back through `decision_done`. With `inline=True` the decision runs inside the step
+that asked for it, which makes a run a pure function of its inputs (the lockstep and closed-loop harnesses).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from bus.messages import SimTruth, VehicleState
+from mission.config import MissionConfig
+from mission.executor import ACTIVE, Executor, MissionParams, Observation, State
+from mission.grid import astar, clearance, reachable
+from mission.maps import Pose2D, PoseHistory, WorldMaps
+from mission.mddp import Mddp, UnicycleState
+from mission.metrics import Metrics
+from mission.planner import DecisionContext, Planner, Waypoint, make_planner
+from mission.targets import TargetTracker
+from mission.verifier import Decision, Verifier, decide
+
+MAX_PENDING_FRAMES = 64  # BEV frames waiting for a pose after their stamp; older ones are skipped
+
+Log = Callable[[str, str], None]  # (level, message)
+
+
+@dataclass
+class Command:
+    """The setpoint the adapter publishes: forward speed v, yaw rate w (unicycle), vertical speed vz, at
+    heading yaw."""
+
+    stamp_ns: int
+    v: float
+    w: float
+    vz: float
+    yaw: float
+
+    def velocity_ned(self) -> tuple[float, float, float]:
+        return (self.v * math.cos(self.yaw), self.v * math.sin(self.yaw), self.vz)
+
+
+@dataclass
+class Plan:
+    """A new waypoint, for mission/plan."""
+
+    stamp_ns: int
+    depth_m: float
+    waypoint: tuple[float, float]
+    path: np.ndarray | None
+    chain: list[Any]
+
+
+@dataclass
+class Outputs:
+    command: Command | None = None
+    actions: list[str] = field(default_factory=list)  # vehicle actions: arm, disarm, hold, surface
+    decision: DecisionContext | None = None  # for the adapter to run (run_decision) and return
+    plan: Plan | None = None
+
+
+@dataclass
+class Inputs:
+    """Everything that arrived since the last step, for `step_with` (harnesses)."""
+
+    poses: list[tuple[int, Pose2D | None, tuple[float, float]]] = field(default_factory=list)
+    bevs: list[tuple[int, dict[str, np.ndarray]]] = field(default_factory=list)
+    sonar: list[tuple[int, np.ndarray]] = field(default_factory=list)
+    vehicle: VehicleState | None = None
+    truth: SimTruth | None = None
+
+
+def disc(shape: tuple[int, int], c: tuple[int, int] | None, r: int) -> np.ndarray:
+    """A small square of cells around c: the vehicle's own surroundings count as passable for searches."""
+    out = np.zeros(shape, bool)
+    if c is not None:
+        out[max(c[0] - r, 0) : c[0] + r + 1, max(c[1] - r, 0) : c[1] + r + 1] = True
+    return out
+
+
+def plan_path(free: np.ndarray, spec: Any, start: tuple[float, float], goal: tuple[float, float]) -> np.ndarray | None:
+    """A grid path (world points, about every 0.5 m) from start to goal through free cells, or None."""
+    a, b = spec.cell_of(*start), spec.cell_of(*goal)
+    if a is None or b is None:
+        return None
+    cells = astar(free, a, b)
+    if cells is None:
+        return None
+    step = max(1, int(round(0.5 / spec.cell)))
+    pts = cells[::step] + ([cells[-1]] if (len(cells) - 1) % step else [])
+    x, y = spec.center(np.array([p[0] for p in pts]), np.array([p[1] for p in pts]))
+    return np.stack([x, y], axis=1)
+
+
+def local_path(path: np.ndarray | None, pose: Pose2D, ahead_m: float = 4.0) -> np.ndarray | None:
+    """The stretch of the path near the vehicle, to keep the path cost cheap."""
+    if path is None or len(path) < 2:
+        return path
+    d = np.hypot(path[:, 0] - pose.x, path[:, 1] - pose.y)
+    i = int(np.argmin(d))
+    seg = path[i:][np.hypot(path[i:, 0] - pose.x, path[i:, 1] - pose.y) <= ahead_m]
+    return seg if len(seg) >= 2 else path[max(0, len(path) - 2) :]
+
+
+def run_decision(planner: Planner, verifier: Verifier, ctx: DecisionContext) -> tuple[Decision, np.ndarray | None]:
+    """Ask the planner (checked by the verifier) and plan the grid path to its waypoint."""
+    d = decide(planner, verifier, ctx)
+    path = None
+    if d.waypoint is not None:
+        start = ctx.spec.cell_of(ctx.pose.x, ctx.pose.y)
+        path = plan_path(
+            ctx.free | disc(ctx.free.shape, start, 3), ctx.spec, (ctx.pose.x, ctx.pose.y), (d.waypoint.x, d.waypoint.y)
+        )
+    return d, path
+
+
+class Explorer:
+    def __init__(
+        self,
+        cfg: MissionConfig,
+        planner: Planner | None = None,
+        log: Log | None = None,
+        count: Callable[[str], None] | None = None,
+        inline: bool = False,
+    ):
+        self.cfg = cfg
+        c = cfg
+        self._log = log or (lambda _lvl, _msg: None)
+        self._count = count or (lambda _name: None)
+        self.inline = inline
+        self.poses = PoseHistory(c.maps.pose_max_gap_s, c.maps.pose_history_s)
+        self.maps = WorldMaps(c.maps)
+        self.tracker = TargetTracker(c.targets, self.maps.spec)
+        self.planner = planner or make_planner(c.planner, log=lambda m: self._log("warning", m))
+        self.verifier = Verifier(c.verifier)
+        self.mddp = Mddp(c.mddp)
+        self.executor = Executor(c.executor)
+        self.metrics = Metrics(c.executor.sonar_collision_m)
+        self.mission_id = ""
+        self.home: tuple[float, float] = (0.0, 0.0)
+        self.pending: list[tuple[int, dict[str, np.ndarray]]] = []  # BEV frames waiting for a later pose
+        self.vehicle: VehicleState | None = None
+        self.vehicle_ns = 0
+        self.pose_ns = 0
+        self.bev_ns = 0
+        self.vel_ne = (0.0, 0.0)
+        self.newly_covered: list[int] = []
+        self.deciding = False  # a decision is out (with the adapter, or being made)
+        self._out = Outputs()
+        self._reset_mission_state()
+
+    def _reset_mission_state(self) -> None:
+        self.waypoint: Waypoint | None = None
+        self.path: np.ndarray | None = None
+        self.exploration_done = False
+        self.visited: list[tuple[float, float]] = []  # waypoints reached: not offered again
+        self.progress: tuple[int, float] | None = None  # (since ns, best distance to the waypoint)
+        self.last_w = 0.0
+        self.local_failures = 0  # consecutive MDDP cycles without an admissible rollout
+        self.empty_decisions = 0  # decisions in a row that gave no acceptable waypoint
+        self.scan_until_ns = 0  # turning on the spot until then (after an empty decision)
+
+    # --- inputs ---------------------------------------------------------------------------------
+    def on_pose(self, stamp_ns: int, pose: Pose2D | None, vel_ne: tuple[float, float], now: int) -> None:
+        self.poses.add(stamp_ns, pose)
+        if pose is not None:
+            self.pose_ns = now
+            self.vel_ne = vel_ne
+            self._fuse_pending(stamp_ns)
+
+    def on_bev(self, stamp_ns: int, fields: dict[str, np.ndarray], now: int) -> None:
+        """A BEV frame is fused with the pose at its stamp as soon as the pose history reaches past it
+        (perception's latency normally guarantees that; a synchronous loop may deliver it first)."""
+        self.bev_ns = now
+        self.pending.append((stamp_ns, fields))
+        if len(self.pending) > MAX_PENDING_FRAMES:
+            self.pending.pop(0)
+            self.maps.frames_skipped += 1
+            self._count("bev_skipped_no_pose")
+        latest = self.poses.latest()
+        if latest is not None:
+            self._fuse_pending(latest[0])
+
+    def flush(self) -> None:
+        """Fuse (or skip) every frame still waiting: the end of a recording."""
+        self._fuse_pending(None)
+
+    def _fuse_pending(self, upto_ns: int | None) -> None:
+        keep = []
+        for t, fields in self.pending:
+            if upto_ns is not None and t > upto_ns:
+                keep.append((t, fields))
+                continue
+            if not self.maps.add_frame(fields, self.poses.at(t)):
+                self._count("bev_skipped_no_pose")
+                continue
+            latest = self.poses.latest()
+            if latest is not None:
+                p = latest[1]
+                self.newly_covered += self.tracker.update_coverage(p.x, p.y, self.maps.observed_now)
+        self.pending = keep
+
+    def on_sonar(self, stamp_ns: int, pts: np.ndarray) -> None:
+        """Sonar points (N, 3) in the sonar frame (x forward, y right, z down)."""
+        from mission import convert
+
+        pose = self.poses.at(stamp_ns) or (self.poses.latest() or (0, None))[1]
+        if pose is None:
+            self._count("sonar_skipped_no_pose")
+            return
+        band = np.abs(pts[:, 2]) <= self.cfg.maps.sonar_height_band_m
+        rng = np.hypot(pts[band, 0], pts[band, 1])
+        self.metrics.on_sonar_min_range(float(rng.min()) if rng.size else None, self.active())
+        x, y, z = convert.sonar_to_world(pts, pose, self.cfg.maps.sonar_offset_m)
+        self.maps.add_sonar(stamp_ns, x, y, z, pose.z)
+
+    def on_vehicle(self, msg: VehicleState, now: int) -> None:
+        self.vehicle, self.vehicle_ns = msg, now
+
+    def on_truth(self, msg: SimTruth) -> None:
+        self.metrics.on_truth(msg, self.active())
+
+    def update_targets(self) -> list[Any]:
+        """Re-cluster the target map into tracks (the adapter calls it at maps.publish_hz)."""
+        return self.tracker.update(self.maps.target)
+
+    # --- helpers --------------------------------------------------------------------------------
+    def active(self) -> bool:
+        return self.executor.state in ACTIVE
+
+    def _fresh(self, t_ns: int, timeout_s: float, now: int) -> bool:
+        return t_ns > 0 and (now - t_ns) / 1e9 <= timeout_s
+
+    def observe(self, now: int) -> Observation:
+        e, v = self.cfg.executor, self.vehicle
+        latest = self.poses.latest()
+        depth = v.depth_m if v is not None and v.depth_m is not None else (latest[1].z if latest else None)
+        at_home = (
+            latest is not None
+            and math.hypot(latest[1].x - self.home[0], latest[1].y - self.home[1]) <= self.cfg.planner.arrival_radius_m
+        )
+        link = v is not None and v.link.up and self._fresh(self.vehicle_ns, e.link_timeout_s, now)
+        return Observation(
+            link_ok=link,
+            pose_valid=latest is not None and self._fresh(self.pose_ns, e.pose_timeout_s, now),
+            perception_alive=self._fresh(self.bev_ns, e.perception_timeout_s, now),
+            armed=bool(v and v.armed),
+            mode=v.mode if v else "",
+            depth_m=depth,
+            exploration_done=self.exploration_done,
+            at_home=at_home,
+        )
+
+    def geofence(self) -> tuple[float, float, float, float]:
+        p = self.executor.params
+        return p.area if p is not None and p.area is not None else self.cfg.verifier.geofence
+
+    def depth(self) -> float:
+        p = self.executor.params
+        return p.depth_m if p is not None else self.cfg.depth_m
+
+    def free_space(self) -> tuple[np.ndarray, np.ndarray]:
+        """(clearance in metres, traversable cells)."""
+        obstacles = self.maps.obstacles()
+        latest = self.poses.latest()
+        if latest is not None:
+            # The hull occupies its own footprint, so anything mapped there is a false positive (a
+            # near-field prediction right in front of the camera): clear it, as robot costmaps do, or
+            # every rollout would start "in collision" and the vehicle could never move.
+            r = int(math.ceil(self.cfg.mddp.hull_radius_m / self.maps.spec.cell))
+            obstacles = obstacles & ~disc(obstacles.shape, self.maps.spec.cell_of(latest[1].x, latest[1].y), r)
+        clr = clearance(obstacles, self.maps.spec.cell)
+        return clr, clr > self.cfg.mddp.hull_radius_m
+
+    def _leave_waypoint(self) -> None:
+        """Done with the current waypoint (reached, its target seen, or given up on): not offered again."""
+        if self.waypoint is not None:
+            self.visited.append((self.waypoint.x, self.waypoint.y))
+
+    # --- operator commands ----------------------------------------------------------------------
+    def start(self, params: MissionParams, now: int) -> tuple[bool, str, list[str]]:
+        ok, reason, actions = self.executor.start(now, params, self.observe(now))
+        if not ok:
+            return ok, reason, actions
+        latest = self.poses.latest()
+        self.home = (latest[1].x, latest[1].y) if latest else (0.0, 0.0)
+        self.mission_id = f"mission-{now}"
+        self.maps = WorldMaps(self.cfg.maps)
+        self.tracker = TargetTracker(self.cfg.targets, self.maps.spec, self.home)
+        self.metrics.reset()
+        self.newly_covered = []
+        self._reset_mission_state()
+        return ok, reason, self._decisions_of(actions, now)
+
+    def abort(self, now: int, reason: str) -> list[str]:
+        return self.executor.abort(now, reason)
+
+    def pause(self, now: int) -> tuple[bool, str, list[str]]:
+        return self.executor.pause(now)
+
+    def resume(self, now: int) -> tuple[bool, str, list[str]]:
+        ok, reason, actions = self.executor.resume(now)
+        if ok:
+            self.waypoint = None  # decide afresh: the world may have changed while paused
+        return ok, reason, self._decisions_of(actions, now)
+
+    def _decisions_of(self, actions: list[str], now: int) -> list[str]:
+        """The executor's "decide" action is ours; the rest are the vehicle's."""
+        if "decide" in actions:
+            self.request_decision("start" if self.waypoint is None else "arrival", now)
+        return [a for a in actions if a != "decide"]
+
+    # --- decisions ------------------------------------------------------------------------------
+    def request_decision(self, reason: str, now: int) -> None:
+        latest = self.poses.latest()
+        if self.deciding or latest is None:
+            return
+        pose = latest[1]
+        _clr, free = self.free_space()
+        start = self.maps.spec.cell_of(pose.x, pose.y)
+        reach = reachable(free | disc(free.shape, start, 3), start) if start else np.zeros_like(free)
+        ctx = DecisionContext(
+            pose,
+            reason,
+            self.tracker.chain(),
+            self.maps.spec,
+            free,
+            reach,
+            self.maps.explored_mask(),
+            self.geofence(),
+            visited=list(self.visited),
+            approach_m=self.cfg.planner.approach_m,
+        )
+        if self.planner.name != "offline":
+            from mission import render
+
+            img = render.render(
+                self.maps.spec,
+                ~free,
+                ctx.explored,
+                self.maps.target >= self.cfg.targets.threshold,
+                ctx.chain,
+                pose,
+                None,
+                self.cfg.planner.image_px,
+            )
+            ctx.image_png = render.png(img)
+        self._count("decisions")
+        self.deciding = True
+        if self.inline:
+            self.decision_done(run_decision(self.planner, self.verifier, ctx), now)
+        else:
+            self._out.decision = ctx
+
+    def decision_done(self, result: tuple[Decision, np.ndarray | None], now: int) -> None:
+        d, path = result
+        self.deciding = False
+        if self.executor.state is not State.EXPLORING:
+            return
+        for v in d.rejections:
+            self._log("info", f"verifier rejected a waypoint ({v.check}): {v.feedback}")
+        self.waypoint, self.path, self.progress = d.waypoint, path, None
+        if d.waypoint is None:
+            self.empty_decisions += 1
+            pc = self.cfg.planner
+            if self.empty_decisions >= pc.max_empty_decisions:
+                self.exploration_done = True
+                self._log(
+                    "info",
+                    f"no acceptable waypoint after {d.attempts} attempt(s), {self.empty_decisions} decisions"
+                    " in a row with a scan between them: exploration complete",
+                )
+            else:
+                # Nothing acceptable yet (empty maps at the start, or every proposal rejected): turn on the
+                # spot for a look around, then decide again, before calling the exploration complete.
+                self.scan_until_ns = now + int(pc.scan_s * 1e9)
+                self._log(
+                    "info",
+                    f"no acceptable waypoint after {d.attempts} attempt(s): scanning {pc.scan_s:g} s,"
+                    " then deciding again",
+                )
+            return
+        self.empty_decisions = 0
+        self._log(
+            "info",
+            f"waypoint ({d.waypoint.x:.2f}, {d.waypoint.y:.2f}) from {d.waypoint.source} after {d.attempts} attempt(s)",
+        )
+        self._out.plan = Plan(now, self.depth(), (d.waypoint.x, d.waypoint.y), path, self.tracker.chain())
+
+    # --- the control tick -----------------------------------------------------------------------
+    def step_with(self, inputs: Inputs, now: int) -> Outputs:
+        """Apply what arrived, then run the control tick (harnesses)."""
+        for stamp, pose, vel in inputs.poses:
+            self.on_pose(stamp, pose, vel, now)
+        for stamp, fields in inputs.bevs:
+            self.on_bev(stamp, fields, now)
+        for stamp, pts in inputs.sonar:
+            self.on_sonar(stamp, pts)
+        if inputs.vehicle is not None:
+            self.on_vehicle(inputs.vehicle, now)
+        if inputs.truth is not None:
+            self.on_truth(inputs.truth)
+        return self.step(now)
+
+    def take_outputs(self) -> Outputs:
+        """What commands and decision results produced outside a step (e.g. start's first decision)."""
+        out, self._out = self._out, Outputs()
+        return out
+
+    def step(self, now: int) -> Outputs:
+        before = self.executor.state
+        obs = self.observe(now)
+        self._out.actions += self._decisions_of(self.executor.tick(now, obs), now)
+        if self.executor.state is State.RETURNING and before is not State.RETURNING:
+            self.head_home()
+        if self.executor.state is not before:
+            self._log(
+                "info",
+                f"{before.value} → {self.executor.state.value}: {self.executor.transitions[-1].reason}",
+            )
+        latest = self.poses.latest()
+        if latest is None:
+            return self.take_outputs()
+        pose = latest[1]
+        newly, self.newly_covered = self.newly_covered, []
+        if self.active():
+            newly += self.tracker.update_coverage(pose.x, pose.y, self.maps.observed_now)
+            wp = self.waypoint
+            if (
+                wp is not None
+                and wp.source == "chain"
+                and not self.deciding
+                and any(
+                    math.hypot(t.x - wp.x, t.y - wp.y) <= self.cfg.planner.approach_m + 0.5
+                    for t in (self.tracker.tracks.get(i) for i in newly)
+                    if t is not None
+                )
+            ):
+                # The target this waypoint went for is seen now: its job is done, choose the next one.
+                self._leave_waypoint()
+                self.request_decision("covered", now)
+            m = self.metrics
+            if m.truth_seen and m.truth_total and len(m.truth_covered) >= m.truth_total:
+                self.exploration_done = True
+        s = self.executor.state
+        if s is State.ARMING and obs.armed and obs.mode == "GUIDED":
+            self._command(now, pose, obs.depth_m, 0.0, 0.0)
+        elif s is State.EXPLORING:
+            self.drive(now, pose, obs.depth_m, (self.waypoint.x, self.waypoint.y) if self.waypoint else None)
+        elif s is State.RETURNING:
+            self.drive(now, pose, obs.depth_m, self.home, returning=True)
+        return self.take_outputs()
+
+    def head_home(self) -> None:
+        """On entering RETURNING: drop the waypoint and plan a grid path back to the start point."""
+        latest = self.poses.latest()
+        self.waypoint, self.progress, self.path = None, None, None
+        if latest is not None:
+            _clr, free = self.free_space()
+            p = latest[1]
+            start = self.maps.spec.cell_of(p.x, p.y)
+            self.path = plan_path(free | disc(free.shape, start, 3), self.maps.spec, (p.x, p.y), self.home)
+
+    def drive(
+        self, now: int, pose: Pose2D, depth: float | None, goal: tuple[float, float] | None, returning: bool = False
+    ) -> None:
+        pc = self.cfg.planner
+        if goal is None:
+            if not returning and now < self.scan_until_ns:
+                self._command(now, pose, depth, 0.0, pc.scan_rate_rad_s)
+                return
+            self._command(now, pose, depth, 0.0, 0.0)
+            if not returning and not self.deciding and not self.exploration_done:
+                # the first decision may have found no pose yet; after a scan, decide again
+                self.request_decision("start" if self.scan_until_ns == 0 else "scan", now)
+            return
+        dist = math.hypot(goal[0] - pose.x, goal[1] - pose.y)
+        if dist <= pc.arrival_radius_m:
+            self._command(now, pose, depth, 0.0, 0.0)
+            if not returning and not self.deciding:
+                self._leave_waypoint()
+                self.request_decision("arrival", now)
+            return
+        if self.progress is None or dist < self.progress[1] - pc.stuck_progress_m:
+            self.progress = (now, dist)
+        elif (now - self.progress[0]) / 1e9 > pc.stuck_window_s:
+            self._count("stuck")
+            self.progress = (now, dist)
+            if not returning:
+                self._leave_waypoint()
+                self.request_decision("stuck", now)
+        clr, _free = self.free_space()
+        fwd = math.cos(pose.yaw) * self.vel_ne[0] + math.sin(pose.yaw) * self.vel_ne[1]
+        res = self.mddp.plan(
+            UnicycleState(pose.x, pose.y, pose.yaw, max(0.0, fwd), self.last_w),
+            goal,
+            clr,
+            self.maps.spec,
+            local_path(self.path, pose),
+        )
+        if not res.ok:
+            self._count("mddp_failures")
+            self.local_failures += 1
+            self._command(now, pose, depth, 0.0, 0.0)
+            if not returning and self.local_failures >= pc.local_failure_ticks:
+                # Only a persistent failure is a decision point; one blocked cycle is not.
+                self.local_failures = 0
+                self._leave_waypoint()
+                self.request_decision("local_failure", now)
+            return
+        self.local_failures = 0
+        self.last_w = res.w
+        self._command(now, pose, depth, res.v, res.w)
+
+    def _command(self, now: int, pose: Pose2D, depth: float | None, v: float, w: float) -> None:
+        e = self.cfg.executor
+        err = (self.depth() - depth) if depth is not None else 0.0
+        vz = max(-e.vz_max, min(e.vz_max, e.depth_gain * err))
+        self._out.command = Command(now, v, w, vz, pose.yaw)
