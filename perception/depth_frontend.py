@@ -2,12 +2,24 @@
 the camera's attitude → height filter → rasterised into the same BEV fields as the network predicts.
 
 Targets come from the simulator's segmentation (class 3), as the paper's closed-loop protocol does.
-Structure: points standing above the floor, where the floor is a high percentile of the heights of the
-points at about the same horizontal range (our reading: the front end knows no seabed map and the seabed
-undulates), and not targets. Observability:
-on each ray, the cells from the nearest to the farthest depth return. Depth comes from the simulator
-(the oracle) or from our monocular depth network (ONNX, exported by perception/training/depth_net.py),
-run here with onnxruntime: no torch.
+Structure: points standing more than `floor_clearance_m` above the local floor, and not targets. The floor
+(`ground="local"`, the default) comes from a local ground model on a `ground_cell_m` grid in the level frame
+(z down), where each cell keeps its lowest point (the largest z: the seabed is the lower envelope):
+- a slope-based filter: the floor under a cell is the highest of the nearby cells' lowest points after a
+  slope allowance, max_k (z_k - ground_slope * d_k) over the cells k up to `ground_radius_m` away
+  (horizontal chamfer distance d_k; a grey-scale dilation by a cone, in 3×3 steps). Undulating or sloping
+  seabed (local slopes under `ground_slope`) stays floor; what rises more steeply than that from the seabed
+  next to it (rocks, corals, walls, their faces and the tops near them) is structure;
+- with `ground_fit`, where no seabed is in sight next to a structure (a near rock filling the bottom of
+  the image): the floor is also at least a robust quadratic fit of the cells the slope filter calls seabed,
+  less a tolerance taken from their spread about the fit (GROUND_FIT_SIGMAS robust sigmas), so the fit only
+  matters where the seabed is smooth at the scale of the view and stays out of the way on strong undulation.
+`ground="ring"` is the former rule, kept for comparison (bench/depth_false_structure.py): the floor is the
+`floor_percentile` of the heights of the points at about the same horizontal range (0.4 m rings); on
+undulating seabed it marks the crests as structure, a ring of false structure around the vehicle.
+Observability: on each ray, the cells from the nearest to the farthest depth return. Depth comes from the
+simulator (the oracle) or from our monocular depth network (ONNX, exported by
+perception/training/depth_net.py), run here with onnxruntime: no torch.
 """
 
 from __future__ import annotations
@@ -26,8 +38,14 @@ from bus.bev_grid import DEFAULT_GRID, BevGrid
 
 SEG_TARGET = 3
 SEG_WATER = 0
-FLOOR_RING_M = 0.4  # the floor is estimated per ring of horizontal range this wide
+FLOOR_RING_M = 0.4  # ground="ring": the floor is estimated per ring of horizontal range this wide
 FLOOR_MIN_POINTS = 30
+GROUND_MODELS = ("local", "ring")
+GROUND_FIT_SIGMAS = 3.0  # ground_fit: the seabed's tolerance above its quadratic fit, in robust sigmas
+GROUND_FIT_MIN_CELLS = 20  # ground_fit: no fit on fewer seabed cells
+_NO_POINT = np.float32(-1e6)  # a cell without points: below everything (z down), so it never is the floor
+_CROSS = np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0]], np.uint8)
+_DIAG = np.array([[1, 0, 1], [0, 0, 0], [1, 0, 1]], np.uint8)
 
 
 @cache
@@ -55,8 +73,20 @@ class DepthFrontEnd:
         floor_clearance_m: float = 0.2,
         max_above_m: float = 2.5,
         stride: int = 1,
+        ground: str = "local",
+        ground_cell_m: float = 0.1,
+        ground_slope: float = 0.8,
+        ground_radius_m: float = 1.5,
+        ground_fit: bool = True,
     ):
-        self.grid = grid
+        """`floor_percentile` is the `ground="ring"` rule's only; `ground_*` the local ground model's (module doc)."""
+        if ground not in GROUND_MODELS:
+            raise ValueError(f"ground: {ground!r}, expected one of {', '.join(GROUND_MODELS)}")
+        if ground_cell_m <= 0 or ground_slope < 0 or ground_radius_m < 0:
+            raise ValueError("ground_cell_m must be > 0, ground_slope and ground_radius_m >= 0")
+        self.grid, self.ground = grid, ground
+        self.ground_cell_m, self.ground_slope, self.ground_radius_m = ground_cell_m, ground_slope, ground_radius_m
+        self.ground_fit = ground_fit
         self.max_depth_m, self.floor_percentile = max_depth_m, floor_percentile
         self.floor_clearance_m, self.max_above_m, self.stride = floor_clearance_m, max_above_m, stride
         self.net = DepthNetRunner(depth_model, threads) if depth_model is not None else None
@@ -105,8 +135,72 @@ class DepthFrontEnd:
         return out
 
     def floor_height(self, pts: np.ndarray) -> np.ndarray:
-        """The floor's height under each point: a high percentile of the heights of the points at about the
-        same horizontal range (the seabed undulates); the frame's percentile where a ring has few points."""
+        """The floor's height (z, down) under each point (3, N) of the level frame, by the `ground` model."""
+        return self._ring_floor(pts) if self.ground == "ring" else self._local_floor(pts)
+
+    def _local_floor(self, pts: np.ndarray) -> np.ndarray:
+        """The local ground model (module doc): per `ground_cell_m` cell the lowest point (largest z); the cone
+        dilation max_k (z_k - ground_slope * d_k) over the cells up to `ground_radius_m` away in x and y (d_k:
+        8-neighbour chamfer distance, at most 8 % over the Euclidean); then, with `ground_fit`, at least the
+        robust quadratic fit of the seabed cells less its tolerance (`_fit_floor`)."""
+        c = self.ground_cell_m
+        x0, y0 = float(pts[0].min()), float(pts[1].min())
+        ix = ((pts[0] - x0) / c).astype(np.intp)
+        iy = ((pts[1] - y0) / c).astype(np.intp)
+        nx, ny = int(ix.max()) + 1, int(iy.max()) + 1
+        flat = ix * ny + iy
+        lowest = np.full(nx * ny, _NO_POINT, np.float32)
+        np.maximum.at(lowest, flat, pts[2].astype(np.float32))
+        low: np.ndarray = lowest.reshape(nx, ny)
+        ref = low
+        step, diag = np.float32(self.ground_slope * c), np.float32(self.ground_slope * c * math.sqrt(2))
+        for _ in range(int(math.ceil(self.ground_radius_m / c - 1e-9))):
+            ref = np.maximum(ref, np.maximum(cv2.dilate(ref, _CROSS) - step, cv2.dilate(ref, _DIAG) - diag))
+        if self.ground_fit:
+            ref = np.maximum(ref, self._fit_floor(low, ref))
+        return ref.reshape(-1)[flat].astype(np.float64)
+
+    def _fit_floor(self, low: np.ndarray, cone: np.ndarray) -> np.ndarray:
+        """The floor where no seabed is in sight next to a structure (a rock filling the bottom of the image):
+        z = a + b x + c y + d x² + e xy + f y² (cell indices as x, y) fitted by least squares to the lowest
+        points of the cells the cone calls seabed; three rounds (a plane, then the quadratic twice), each
+        trimming the cells more than GROUND_FIT_SIGMAS robust sigmas (1.4826 MAD) above the last fit; the floor
+        is the fit less that tolerance, and never deeper than the deepest seabed cell. The tolerance follows
+        the seabed: on strongly undulating seabed it exceeds the crests and the fit marks nothing. `_NO_POINT`
+        (no floor) with too few cells."""
+        has = low > _NO_POINT / 2
+        gi, gj = np.nonzero(has & (low >= cone - self.floor_clearance_m))
+        if len(gi) < GROUND_FIT_MIN_CELLS:
+            return np.full(low.shape, _NO_POINT, np.float32)
+        # cell indices centred and scaled to about [-1, 1]: a well-conditioned 6×6 normal matrix
+        i0, j0 = gi.mean(), gj.mean()
+        scale = max(float(gi.max() - gi.min()), float(gj.max() - gj.min()), 1.0) / 2
+        u, v = (gi - i0) / scale, (gj - j0) / scale
+        design = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=-1)
+        z = low[gi, gj].astype(np.float64)
+        keep = np.ones(len(z), bool)
+        for n_terms in (3, 6, 6):  # a plane first: stiff, it leaves a structure at the edge of the view out
+            # normal equations by einsum, not lstsq: no BLAS/LAPACK threads contending with OpenCV's
+            dk = design[keep, :n_terms]
+            normal = np.einsum("ni,nj->ij", dk, dk)
+            normal += (1e-9 * np.trace(normal) + 1e-12) * np.eye(n_terms)  # a degenerate layout: no blow-up
+            coef = np.zeros(6)
+            coef[:n_terms] = np.linalg.solve(normal, np.einsum("ni,n->i", dk, z[keep]))
+            above = np.einsum("ni,i->n", design, coef) - z  # > 0: the cell's lowest point lies above the fit (z down)
+            k = above[keep]
+            tol = GROUND_FIT_SIGMAS * (1.4826 * float(np.median(np.abs(k - np.median(k)))) + 0.01)
+            keep = above < tol
+            if keep.sum() < GROUND_FIT_MIN_CELLS:
+                return np.full(low.shape, _NO_POINT, np.float32)
+        a, b, c, d, e, f = coef
+        ui = ((np.arange(low.shape[0]) - i0) / scale)[:, None]
+        vj = ((np.arange(low.shape[1]) - j0) / scale)[None, :]
+        fit = a - tol + b * ui + c * vj + d * ui * ui + e * ui * vj + f * vj * vj
+        return np.minimum(fit, z[keep].max()).astype(np.float32)  # never below the deepest seabed seen
+
+    def _ring_floor(self, pts: np.ndarray) -> np.ndarray:
+        """The former rule (ground="ring"): a high percentile of the heights of the points at about the
+        same horizontal range; the frame's percentile where a ring has few points."""
         r = np.hypot(pts[0], pts[1])
         ring = np.floor(r / FLOOR_RING_M).astype(int)
         glob = np.percentile(pts[2], self.floor_percentile)
