@@ -23,7 +23,9 @@ from aquabev.errors import CliError
 from bus import messages
 from bus.session import Bus, BusError, QueryTimeout
 
-FRONTENDS = ("aquabev-nav", "aquabev", "depth", "oracle")
+# "truth": the upper bound, perception/bev from the simulator itself ([sim].truth_bev: the geometry labels of
+# each camera frame) with the perception process disabled; the others run the perception service.
+FRONTENDS = ("aquabev-nav", "aquabev", "depth", "oracle", "truth")
 END_STATES = ("DONE", "ABORTED")
 
 
@@ -58,23 +60,28 @@ def port_overrides() -> dict[str, Any]:
 
 def overrides(opts: DryRunOptions, base: profile_mod.Profile) -> dict[str, Any]:
     rec = str((opts.out_dir / "recording.mcap").resolve())
+    truth_bev = opts.frontend == "truth"
     procs = []
     for p in base.processes:
         d = profile_mod.to_dict(p)
         if p.module == "bus.record_service":
             d["args"] = [rec]
+        if truth_bev and p.module == "perception":
+            d["enabled"] = False  # the simulator publishes perception/bev: no second publisher, none to wait for
         procs.append(d)
     # Services follow the simulator's sim/clock, so the run is the same at any --speed.
     over: dict[str, Any] = {"processes": procs, "clock": "sim"}
     if opts.isolated:
         over = profile_mod.merge(over, port_overrides())
     if base.sim is not None:  # type: ignore[attr-defined]
-        # True depth and segmentation on the bus only for the depth-based front ends that read them.
+        # True depth and segmentation on the bus only for the depth-based front ends that read them; the truth
+        # BEV only for the truth front end.
         truth_images = opts.frontend in ("depth", "oracle")
         over = profile_mod.merge(
-            over, {"sim": {"world": opts.world, "speed": opts.speed, "truth_images": truth_images}}
+            over,
+            {"sim": {"world": opts.world, "speed": opts.speed, "truth_images": truth_images, "truth_bev": truth_bev}},
         )
-    if base.perception is not None:  # type: ignore[attr-defined]
+    if base.perception is not None and not truth_bev:  # type: ignore[attr-defined]
         over["perception"] = {"frontend": opts.frontend}
     if base.mission is not None:  # type: ignore[attr-defined]
         # a fresh state folder: a dry run never resumes another run's maps

@@ -21,8 +21,10 @@ from aquabev.dryrun import DryRun, DryRunOptions
 from aquabev.errors import CliError
 
 DEFAULT_WORLDS = [f"{t}-{s}" for t in "LSOKE" for s in (1, 2)]
-DEFAULT_FRONTENDS = ["aquabev-nav", "aquabev", "depth", "oracle"]
-COLORS = {"aquabev-nav": "tab:blue", "aquabev": "tab:green", "depth": "tab:orange", "oracle": "tab:purple"}
+# "truth" (the simulator's geometry labels as perception/bev) is the upper bound the others are read against.
+DEFAULT_FRONTENDS = ["aquabev-nav", "aquabev", "depth", "oracle", "truth"]
+COLORS = {"aquabev-nav": "tab:blue", "aquabev": "tab:green", "depth": "tab:orange", "oracle": "tab:purple",
+          "truth": "black"}
 
 
 def run_all(worlds: list[str], frontends: list[str], time_limit_s: float, speed: float, runs_dir: Path,

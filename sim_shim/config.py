@@ -43,6 +43,10 @@ class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     # Ground-truth images: `sim/depth` and `sim/segmentation` for every camera frame, with camera/image's stamp
     # (the depth of the frame's own render; segmentation costs one more render pass per frame).
     truth_images: bool = False
+    # The truth front end (`aquabev dry-run --frontend truth`): `perception/bev` of every camera frame, with
+    # camera/image's stamp, from the world geometry (the dataset's geometry labels of that view: perfect
+    # structure, target and observability). Then no perception process may publish perception/bev.
+    truth_bev: bool = False
 
     def __post_init__(self) -> None:
         for name in ("camera_rate_hz", "physics_dt_s", "truth_rate_hz", "clock_rate_hz"):

@@ -1,7 +1,9 @@
 """The simulator service (`python -m sim_shim`): steps the MuJoCo world, owns simulated time and drives
 `sim/clock`, publishes `camera/image` (JPEG) and `camera/calibration` at the profile's rate, `sim/truth`,
 `sim/world_maps` (latched, at start), with `[sim].truth_images` also `sim/depth` and `sim/segmentation` of every
-camera frame (camera/image's stamp), and casts the sonar rays for the Sonar 3D-15 emulator.
+camera frame (camera/image's stamp), with `[sim].truth_bev` `perception/bev` (the truth front end: the view's
+geometry labels) and `perception/latency` of every camera frame, and casts the sonar rays for the Sonar 3D-15
+emulator.
 Paced by the `[sim].speed` cap (0 = as fast as it can)."""
 
 from __future__ import annotations
@@ -20,7 +22,8 @@ from bus.service import Service
 from bus.session import Bus
 from sim_shim.config import SimConfig
 from sim_shim.simulator import Simulator
-from sim_shim.truth_msgs import depth_image, segmentation_image, world_maps_grid
+from sim_shim.truth import ViewLabeler, view_labels
+from sim_shim.truth_msgs import depth_image, segmentation_image, truth_bev_grid, world_maps_grid
 
 CommandSource = Callable[[int, Simulator], "np.ndarray | None"]  # (sim ns, sim) → 6-axis command, or None
 
@@ -75,6 +78,8 @@ class SimService(Service):
             rate = self.cfg.sonar_rate_hz
             source = ProviderSource(self.sim.sonar, rate_hz=lambda _mode: rate)
             self.sonar_emulator = Sonar3D15Emulator(source, http_host=host, http_port=int(port)).start(run_sender=False)
+        # the truth front end's labeler (its surface samples are made once per world, here)
+        self.labeler = ViewLabeler(self.sim.world, self.sim.model) if self.cfg.truth_bev else None
         self.tick_s = 1.0 / self.cfg.clock_rate_hz
         self._next: dict[str, int] = {}
         self._wall0 = 0
@@ -97,7 +102,8 @@ class SimService(Service):
         self.publish("sim/world_maps", world_maps_grid(self.sim.t_ns, self.sim.world))
         self.log("info", f"world {self.sim.world.id}: {len(self.sim.world.structures)} structures, "
                          f"{len(self.sim.world.targets)} target clusters; speed cap {self.cfg.speed:g}; "
-                         f"autopilot {self.cfg.autopilot}; truth images {'on' if self.cfg.truth_images else 'off'}")
+                         f"autopilot {self.cfg.autopilot}; truth images {'on' if self.cfg.truth_images else 'off'}; "
+                         f"truth BEV {'on (this process publishes perception/bev)' if self.labeler else 'off'}")
 
     def tick(self) -> None:
         """One clock tick of simulated time: physics, then whatever sensors are due, then pacing."""
@@ -117,6 +123,8 @@ class SimService(Service):
                 self.publish("sim/depth", depth_image(t, depth))
                 self.publish("sim/segmentation", segmentation_image(t, self.sim.render_segmentation(reuse_scene=True)))
             self.publish("camera/image", compressed_image(t, jpeg(rgb, self.cfg.jpeg_quality)))
+            if self.labeler is not None:
+                self.publish_truth_bev(t)
             self.sim.update_coverage()
             self.frames += 1
         if self._due("sonar", self.cfg.sonar_rate_hz):
@@ -129,6 +137,17 @@ class SimService(Service):
             ahead_ns = (t - self._sim0) / speed - (time.monotonic_ns() - self._wall0)
             if ahead_ns > 0:
                 time.sleep(ahead_ns / 1e9)
+
+    def publish_truth_bev(self, t: int) -> None:
+        """The truth front end: the geometry labels of the frame just rendered (same MuJoCo state, nothing has
+        stepped since) on perception/bev with the frame's stamp, and the labelling time on perception/latency."""
+        assert self.labeler is not None
+        t0 = time.perf_counter()
+        grid = truth_bev_grid(t, view_labels(self.labeler, self.sim))
+        ms = (time.perf_counter() - t0) * 1e3
+        self.publish("perception/bev", grid)
+        self.publish("perception/latency", messages.Latency(stamp_ns=t, service=self.name, latency_ms=ms))
+        self.count("truth_bev_frames")
 
     def spin_once(self, timeout_s: float = 0.05) -> None:
         super().spin_once(0.0)

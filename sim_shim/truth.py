@@ -248,6 +248,75 @@ class GeometryLabeler:
         return out
 
 
+class ViewLabeler(GeometryLabeler):
+    """GeometryLabeler's labels, bit for bit, made cheaper for labelling one camera view at a time (the truth
+    front end, `[sim].truth_bev`): per frame only the parts and target clusters within reach of the grid enter
+    the top-surface and target-zone tests. Both are per-sample tests that nothing farther away can pass (a part
+    is +inf outside its footprint, `Part.footprint_radius` bounds it; a cluster marks samples within its radius
+    plus two cells), and every aim lies in the grid, within hypot(x_max, y_half) of the camera; so the areas
+    are identical (tests/sim/test_truth_frontend.py) and the cost of those two tests drops from all parts of
+    the world to the few in view, each part evaluated only on the samples inside its footprint's bounding
+    square. The ray casting is unchanged."""
+
+    REACH_MARGIN_M = 0.5  # beyond the bounds above (a cell diagonal and two cells of the target zone)
+
+    def __init__(self, world: World, model: mujoco.MjModel, grid: BevGrid = DEFAULT_GRID, sub: int = 2):
+        super().__init__(world, model, grid, sub)
+        self._world, self._parts = self.world, list(self.all_parts)
+        self._part_ne = np.array([p.center[:2] for p in self._parts], float).reshape(-1, 2)
+        self._part_r = np.array([p.footprint_radius() for p in self._parts], float)
+        self._tgt_ne = np.array([t.position for t in world.targets], float).reshape(-1, 2)
+        self._tgt_r = np.array([t.radius_m for t in world.targets], float)
+
+    def _reach_m(self) -> float:
+        g = self.grid
+        return math.hypot(g.x_max_m, g.y_half_m) + 2 * g.cell_m + self.REACH_MARGIN_M
+
+    def areas(self, data: mujoco.MjData, cam_pos: np.ndarray, r_opt: np.ndarray, fx: float, fy: float,
+              width: int, height: int) -> dict[str, np.ndarray]:
+        import dataclasses
+        from typing import Any
+
+        c, reach = np.asarray(cam_pos[:2], float), self._reach_m()
+        near_p = np.hypot(*(self._part_ne - c).T) <= reach + self._part_r
+        near_t = np.hypot(*(self._tgt_ne - c).T) <= reach + self._tgt_r
+        boxed: list[Any] = [_BoxedTop(p, r) for p, r, k in zip(self._parts, self._part_r, near_p, strict=True) if k]
+        self.all_parts = boxed  # areas() only calls their top_at
+        self.world = dataclasses.replace(
+            self._world, targets=[t for t, k in zip(self._world.targets, near_t, strict=True) if k])
+        try:
+            return super().areas(data, cam_pos, r_opt, fx, fy, width, height)
+        finally:
+            self.world, self.all_parts = self._world, self._parts
+
+
+class _BoxedTop:
+    """A part whose top_at evaluates only the samples inside its footprint's bounding square (the others are
+    +inf anyway): the same values, elementwise, for a fraction of the samples."""
+
+    def __init__(self, part, radius_m: float):  # type: ignore[no-untyped-def]
+        self.part, self.r = part, float(radius_m) * (1 + 1e-6) + 1e-6  # slack for rounding at the rim
+
+    def top_at(self, n: np.ndarray, e: np.ndarray) -> np.ndarray:
+        cn, ce = self.part.center[0], self.part.center[1]
+        m = (np.abs(n - cn) <= self.r) & (np.abs(e - ce) <= self.r)
+        out = np.full(np.shape(n), np.inf)
+        if m.any():
+            out[m] = self.part.top_at(n[m], e[m])
+        return out
+
+
+def view_labels(labeler: GeometryLabeler, sim) -> dict[str, np.ndarray]:  # type: ignore[no-untyped-def]
+    """The labels of `sim`'s (a sim_shim.simulator.Simulator) camera view now, exactly as `aquabev sim dataset`
+    labels its frames' `geom_*` arrays: GeometryLabeler.labels at the camera pose, with the camera's intrinsics
+    and size and the default threshold (MIN_AREA_M2)."""
+    cfg = sim.config
+    fx, fy, _cx, _cy = cfg.intrinsics()
+    with sim.lock:
+        pos, r = sim.camera_pose()
+        return labeler.labels(sim.data, pos, r, fx, fy, cfg.camera_width, cfg.camera_height)
+
+
 def iou(a: np.ndarray, b: np.ndarray) -> tuple[int, int]:
     """(intersection, union) cell counts."""
     a, b = a.astype(bool), b.astype(bool)

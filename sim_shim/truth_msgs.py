@@ -1,5 +1,6 @@
-"""Ground truth as bus messages: `sim/depth` and `sim/segmentation` (foxglove.RawImage, frame `camera`) and
-`sim/world_maps` (foxglove.Grid in frame `world`).
+"""Ground truth as bus messages: `sim/depth` and `sim/segmentation` (foxglove.RawImage, frame `camera`),
+`sim/world_maps` (foxglove.Grid in frame `world`) and, for the truth front end, `perception/bev` (the
+camera view's geometry labels as perception's foxglove.Grid in frame `bev`).
 
 The Grid follows the mission's map/* grids exactly (mission/convert.py `map_grid`): x (north) along columns,
 y (east) along rows, origin at the map corner (x_min, y_min), float32 cells; here with two fields per cell,
@@ -10,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from bus import bev_grid
+from bus.bev_grid import DEFAULT_GRID, BevGrid
 from sim_shim.worlds.model import World
 
 
@@ -55,6 +58,13 @@ def world_maps_grid(stamp_ns: int, world: World, cell_m: float = 0.1):  # type: 
         g.fields.append(PackedElementField(name=n, offset=4 * i, type=PackedElementField.FLOAT32))
     g.data = np.ascontiguousarray(stack).tobytes()
     return g
+
+
+def truth_bev_grid(stamp_ns: int, labels: dict[str, np.ndarray], grid: BevGrid = DEFAULT_GRID):  # type: ignore[no-untyped-def]
+    """`perception/bev` of the truth front end: the labels (truth.view_labels, 0/1 per cell) as float32
+    probabilities in perception's layout (perception/bev.py: bus.bev_grid.to_foxglove of the fields
+    structure, target, observability in that order, frame `bev`)."""
+    return bev_grid.to_foxglove({f: np.asarray(labels[f], np.float32) for f in bev_grid.FIELDS}, stamp_ns, grid)
 
 
 def grid_fields(g) -> dict[str, np.ndarray]:  # type: ignore[no-untyped-def]
