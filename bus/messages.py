@@ -27,6 +27,7 @@ class VehicleState(Struct):
     mode: str = "UNKNOWN"
     depth_m: float | None = None
     depth_source: str = ""  # "SCALED_PRESSURE2" or "VFR_HUD"
+    altitude_m: float | None = None  # above the seabed: a downward rangefinder (DISTANCE_SENSOR), None if none
     roll: float = 0.0
     pitch: float = 0.0
     yaw: float = 0.0

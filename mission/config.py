@@ -87,9 +87,7 @@ class PlannerConfig(_S):
     scan_rate_rad_s: float = 0.5
     local_failure_ticks: int = 5  # consecutive local-planner failures before that is a decision point
     min_frontier_m: float = 1.0  # frontiers closer than this to the vehicle are not worth a decision
-    approach_m: float = (
-        0.8  # a centroid in blocked space is approached at the nearest reachable cell this close
-    )
+    approach_m: float = 0.8  # a centroid in blocked space is approached at the nearest reachable cell this close
     image_px: int = 512  # longest side of the rendered map image
 
     def __post_init__(self) -> None:
@@ -161,6 +159,9 @@ class MissionConfig(_S):
     # The defaults of mission/cmd/start's optional parameters (the dry run overrides time_limit_s).
     time_limit_s: float = 900.0  # mission time limit: exploring ends, the vehicle returns
     depth_m: float = 1.0  # mission depth (down positive)
+    # > 0: hold this height above the seabed instead (the vehicle's downward rangefinder, vehicle/state
+    # altitude_m), falling back to depth_m while no altitude is reported. 0: hold depth_m.
+    altitude_m: float = 0.0
     maps: MapConfig = msgspec.field(default_factory=MapConfig)
     targets: TargetConfig = msgspec.field(default_factory=TargetConfig)
     planner: PlannerConfig = msgspec.field(default_factory=PlannerConfig)

@@ -42,6 +42,7 @@ class Observation:
     armed: bool = False
     mode: str = ""
     depth_m: float | None = None
+    altitude_m: float | None = None  # above the seabed, from the vehicle's rangefinder; None without one
     exploration_done: bool = False  # the planner has nothing left, or every target is covered
     at_home: bool = False
 
@@ -51,6 +52,7 @@ class MissionParams:
     time_limit_s: float
     depth_m: float
     area: tuple[float, float, float, float] | None = None
+    altitude_m: float = 0.0  # > 0: hold this altitude above the seabed (depth_m while none is reported)
 
 
 @dataclass
@@ -157,16 +159,19 @@ class Executor:
                     return ["arm"]
                 return []
             assert self.params is not None
-            if obs.depth_m is not None and abs(obs.depth_m - self.params.depth_m) <= c.depth_tolerance_m:
+            p = self.params
+            if p.altitude_m > 0 and obs.altitude_m is not None:
+                if abs(obs.altitude_m - p.altitude_m) <= c.depth_tolerance_m:
+                    self._go(now_ns, State.EXPLORING, f"at mission altitude {obs.altitude_m:.2f} m")
+                    return ["decide"]
+            elif obs.depth_m is not None and abs(obs.depth_m - p.depth_m) <= c.depth_tolerance_m:
                 self._go(now_ns, State.EXPLORING, f"at mission depth {obs.depth_m:.2f} m")
                 return ["decide"]
             return []
         if s is State.EXPLORING:
             assert self.params is not None
             if self.elapsed_s(now_ns) >= self.params.time_limit_s:
-                self._go(
-                    now_ns, State.RETURNING, f"mission time limit {self.params.time_limit_s:g} s reached"
-                )
+                self._go(now_ns, State.RETURNING, f"mission time limit {self.params.time_limit_s:g} s reached")
             elif obs.exploration_done:
                 self._go(now_ns, State.RETURNING, "exploration complete")
             return []

@@ -261,9 +261,17 @@ class Explorer:
             armed=bool(v and v.armed),
             mode=v.mode if v else "",
             depth_m=depth,
+            altitude_m=self.altitude(now),
             exploration_done=self.exploration_done,
             at_home=at_home,
         )
+
+    def altitude(self, now: int) -> float | None:
+        """The vehicle's height above the seabed, when its rangefinder reports one and the report is fresh."""
+        v = self.vehicle
+        if v is None or v.altitude_m is None or not math.isfinite(v.altitude_m):
+            return None
+        return v.altitude_m if self._fresh(self.vehicle_ns, self.cfg.executor.link_timeout_s, now) else None
 
     def geofence(self) -> tuple[float, float, float, float]:
         p = self.executor.params
@@ -527,7 +535,13 @@ class Explorer:
         self._command(now, pose, depth, res.v, res.w)
 
     def _command(self, now: int, pose: Pose2D, depth: float | None, v: float, w: float) -> None:
-        e = self.cfg.executor
-        err = (self.depth() - depth) if depth is not None else 0.0
+        """The setpoint; vz holds the mission altitude above the seabed where one is set and reported
+        (err > 0: too high, go down), else the mission depth."""
+        e, p = self.cfg.executor, self.executor.params
+        alt = self.altitude(now)
+        if p is not None and p.altitude_m > 0 and alt is not None:
+            err = alt - p.altitude_m
+        else:
+            err = (self.depth() - depth) if depth is not None else 0.0
         vz = max(-e.vz_max, min(e.vz_max, e.depth_gain * err))
         self._out.command = Command(now, v, w, vz, pose.yaw)

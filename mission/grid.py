@@ -30,9 +30,7 @@ class GridSpec:
     def shape(self) -> tuple[int, int]:
         return self.nx, self.ny
 
-    def index(
-        self, x: np.ndarray | float, y: np.ndarray | float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def index(self, x: np.ndarray | float, y: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Cell indices of world points and a mask of those inside the grid."""
         ix = np.floor((np.asarray(x) - self.x_min) / self.cell).astype(int)
         iy = np.floor((np.asarray(y) - self.y_min) / self.cell).astype(int)
@@ -44,9 +42,7 @@ class GridSpec:
         return (int(ix), int(iy)) if bool(ok) else None
 
     def center(self, ix: np.ndarray | int, iy: np.ndarray | int) -> tuple[np.ndarray, np.ndarray]:
-        return self.x_min + (np.asarray(ix) + 0.5) * self.cell, self.y_min + (
-            np.asarray(iy) + 0.5
-        ) * self.cell
+        return self.x_min + (np.asarray(ix) + 0.5) * self.cell, self.y_min + (np.asarray(iy) + 0.5) * self.cell
 
 
 def clearance(obstacles: np.ndarray, cell: float) -> np.ndarray:

@@ -73,9 +73,7 @@ class PoseHistory:
             return None
         a = (t_ns - t0) / (t1 - t0)
         yaw = p0.yaw + a * wrap_angle(p1.yaw - p0.yaw)
-        return Pose2D(
-            p0.x + a * (p1.x - p0.x), p0.y + a * (p1.y - p0.y), wrap_angle(yaw), p0.z + a * (p1.z - p0.z)
-        )
+        return Pose2D(p0.x + a * (p1.x - p0.x), p0.y + a * (p1.y - p0.y), wrap_angle(yaw), p0.z + a * (p1.z - p0.z))
 
 
 class WorldMaps:
@@ -165,9 +163,7 @@ class WorldMaps:
         """Decay the sonar layer to stamp_ns, then mark world points within the height band. Returns
         the number of points kept."""
         if self.sonar_stamp_ns and stamp_ns > self.sonar_stamp_ns:
-            self.sonar *= np.float32(
-                math.exp(-(stamp_ns - self.sonar_stamp_ns) / 1e9 / self.cfg.sonar_decay_s)
-            )
+            self.sonar *= np.float32(math.exp(-(stamp_ns - self.sonar_stamp_ns) / 1e9 / self.cfg.sonar_decay_s))
         self.sonar_stamp_ns = max(stamp_ns, self.sonar_stamp_ns)
         keep = np.isfinite(xs) & np.isfinite(ys) & (np.abs(zs - depth) <= self.cfg.sonar_height_band_m)
         ix, iy, ok = self.spec.index(xs[keep], ys[keep])

@@ -64,8 +64,7 @@ class DecisionContext:
             " chain (green covered, red not), the arrow the vehicle.",
             f"Map extent: x {self.spec.x_min:.1f}..{self.spec.x_min + self.spec.nx * self.spec.cell:.1f} m,"
             f" y {self.spec.y_min:.1f}..{self.spec.y_min + self.spec.ny * self.spec.cell:.1f} m.",
-            f"Vehicle at x={p.x:.2f} y={p.y:.2f}, heading {math.degrees(p.yaw):.0f} deg"
-            " (0 = north, 90 = east).",
+            f"Vehicle at x={p.x:.2f} y={p.y:.2f}, heading {math.degrees(p.yaw):.0f} deg (0 = north, 90 = east).",
             f"Geofence: x {self.geofence[0]}..{self.geofence[2]}, y {self.geofence[1]}..{self.geofence[3]}.",
             f"Decision point: {self.reason}.",
             "Target chain (in order): "
@@ -200,12 +199,7 @@ def parse_answer(content: str, spec: GridSpec) -> Waypoint:
         x, y = wp["x"], wp["y"]
     else:
         raise AnswerError('answer has no "x" and "y"')
-    if (
-        isinstance(x, bool)
-        or isinstance(y, bool)
-        or not isinstance(x, int | float)
-        or not isinstance(y, int | float)
-    ):
+    if isinstance(x, bool) or isinstance(y, bool) or not isinstance(x, int | float) or not isinstance(y, int | float):
         raise AnswerError(f"waypoint coordinates are not numbers: {x!r}, {y!r}")
     x, y = float(x), float(y)
     if not (math.isfinite(x) and math.isfinite(y)) or spec.cell_of(x, y) is None:

@@ -40,9 +40,7 @@ def render(
     scale = max(1, int(max_px // max(spec.nx, spec.ny)) or 1)
     if max(spec.nx, spec.ny) > max_px:
         f = max_px / max(spec.nx, spec.ny)
-        out = cv2.resize(
-            img, (max(1, int(spec.ny * f)), max(1, int(spec.nx * f))), interpolation=cv2.INTER_NEAREST
-        )
+        out = cv2.resize(img, (max(1, int(spec.ny * f)), max(1, int(spec.nx * f))), interpolation=cv2.INTER_NEAREST)
         px_per_m = f / spec.cell
     else:
         out = cv2.resize(img, (spec.ny * scale, spec.nx * scale), interpolation=cv2.INTER_NEAREST)
@@ -59,9 +57,7 @@ def render(
     for i, t in enumerate(chain):
         c = px(t.x, t.y)
         cv2.circle(img, c, 5, (0, 170, 0) if t.covered else (0, 0, 220), -1, cv2.LINE_AA)
-        cv2.putText(
-            img, str(i + 1), (c[0] + 6, c[1] - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA
-        )
+        cv2.putText(img, str(i + 1), (c[0] + 6, c[1] - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
     if waypoint is not None:
         cv2.drawMarker(img, px(*waypoint), (255, 0, 200), cv2.MARKER_CROSS, 12, 2)
     if pose is not None:

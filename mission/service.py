@@ -55,9 +55,11 @@ class BadRequest(ValueError):
 
 def parse_start(body: dict[str, Any], cfg: MissionConfig) -> MissionParams:
     """Validate mission/cmd/start's optional {time_limit_s, depth_m, area} against the profile."""
-    unknown = set(body) - {"time_limit_s", "depth_m", "area"}
+    unknown = set(body) - {"time_limit_s", "depth_m", "altitude_m", "area"}
     if unknown:
-        raise BadRequest(f"unknown start parameter(s) {sorted(unknown)}; allowed: time_limit_s, depth_m, area")
+        raise BadRequest(
+            f"unknown start parameter(s) {sorted(unknown)}; allowed: time_limit_s, depth_m, altitude_m, area"
+        )
 
     def num(key: str, default: float) -> float:
         v = body.get(key, default)
@@ -70,6 +72,9 @@ def parse_start(body: dict[str, Any], cfg: MissionConfig) -> MissionParams:
         raise BadRequest(f"time_limit_s: expected a positive number, found {limit}")
     if depth < 0:
         raise BadRequest(f"depth_m: expected a depth >= 0 (down positive), found {depth}")
+    altitude = num("altitude_m", cfg.altitude_m)
+    if altitude < 0:
+        raise BadRequest(f"altitude_m: expected a height above the seabed >= 0 (0: hold depth_m), found {altitude}")
     area = body.get("area")
     if area is not None:
         ok = (
@@ -83,7 +88,7 @@ def parse_start(body: dict[str, Any], cfg: MissionConfig) -> MissionParams:
         if area[0] < fx0 or area[1] < fy0 or area[2] > fx1 or area[3] > fy1:
             raise BadRequest(f"area: {area} is not inside the profile's geofence {list(cfg.verifier.geofence)}")
         area = tuple(float(v) for v in area)
-    return MissionParams(limit, depth, area)
+    return MissionParams(limit, depth, area, altitude)
 
 
 class MissionService(Service):
@@ -249,6 +254,7 @@ class MissionService(Service):
             "state": self.x.executor.state.value,
             "time_limit_s": params.time_limit_s,
             "depth_m": params.depth_m,
+            "altitude_m": params.altitude_m,
             "area": list(params.area) if params.area else list(self.x.geofence()),
             "home": list(self.x.home),
         }
@@ -303,6 +309,7 @@ class MissionService(Service):
             else {
                 "time_limit_s": p.time_limit_s,
                 "depth_m": p.depth_m,
+                "altitude_m": p.altitude_m,
                 "area": list(p.area) if p.area else None,
             },
             "tracks": [[t.id, t.x, t.y, t.covered] for t in x.tracker.tracks.values()],
@@ -327,7 +334,8 @@ class MissionService(Service):
             self.log("warning", f"cannot restore the saved mission from {self.state_dir}: {e}")
             return
         pr = rec["params"]
-        params = MissionParams(pr["time_limit_s"], pr["depth_m"], tuple(pr["area"]) if pr["area"] else None)
+        area = tuple(pr["area"]) if pr["area"] else None
+        params = MissionParams(pr["time_limit_s"], pr["depth_m"], area, float(pr.get("altitude_m", 0.0)))
         x.mission_id, x.home = rec["mission_id"], (rec["home"][0], rec["home"][1])
         x.tracker = TargetTracker(self.cfg.targets, x.maps.spec, x.home)
         for tid, tx, ty, cov in rec["tracks"]:

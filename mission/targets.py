@@ -39,9 +39,7 @@ class Track:
     covered: bool = False
 
 
-def clusters(
-    target: np.ndarray, spec: GridSpec, threshold: float, min_cells: int
-) -> tuple[list[Cluster], np.ndarray]:
+def clusters(target: np.ndarray, spec: GridSpec, threshold: float, min_cells: int) -> tuple[list[Cluster], np.ndarray]:
     """Connected clusters of cells at or above threshold, with probability-weighted centroids."""
     mask = (target >= threshold).astype(np.uint8)
     n, labels = cv2.connectedComponents(mask, connectivity=8)
@@ -124,11 +122,7 @@ class TargetTracker:
         """Mark tracks within the capture radius of (x, y) whose target is observed; returns new ids."""
         newly = []
         for t in self.tracks.values():
-            if (
-                not t.covered
-                and math.hypot(t.x - x, t.y - y) <= self.cfg.capture_radius_m
-                and observed(t.x, t.y)
-            ):
+            if not t.covered and math.hypot(t.x - x, t.y - y) <= self.cfg.capture_radius_m and observed(t.x, t.y):
                 t.covered = True
                 newly.append(t.id)
         return newly

@@ -65,9 +65,7 @@ class Verifier:
         if not ctx.free[cell]:
             return Verdict(False, "obstacle", f"{at} lies in or too close to an obstacle; pick free space.")
         if not ctx.reach[cell]:
-            return Verdict(
-                False, "unreachable", f"{at} cannot be reached from the vehicle; pick connected space."
-            )
+            return Verdict(False, "unreachable", f"{at} cannot be reached from the vehicle; pick connected space.")
         dist = math.hypot(wp.x - ctx.pose.x, wp.y - ctx.pose.y)
         trend = chain_trend(ctx)
         if dist < 1e-6 or trend is None:

@@ -30,6 +30,10 @@ class SimVehicle:
     def state(self):  # type: ignore[no-untyped-def]
         return self.sim.vehicle.state()
 
+    def altitude(self) -> float | None:
+        """The downward rangefinder's reading: seabed below the vehicle (what a Ping sonar or DVL measures)."""
+        return self.sim.altitude()
+
 
 class EmbeddedArduSub:
     """A command source for SimService: steps the emulator on sim time and returns its command."""

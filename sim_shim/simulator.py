@@ -149,6 +149,12 @@ class Simulator:
             if hit < 0 or hit >= dist - 0.05:
                 self.covered.add(t.id)
 
+    def altitude(self) -> float:
+        """Height of the vehicle above the seabed directly below it (a downward rangefinder's reading)."""
+        with self.lock:
+            n, e, d = self.vehicle.state().position_ned
+        return float(self.world.seabed.depth_at(np.array([n]), np.array([e]))[0] - d)
+
     def truth(self) -> messages.SimTruth:
         with self.lock:
             st = self.vehicle.state()

@@ -20,6 +20,8 @@ from vehicle import modes
 MESSAGE_IDS: dict[str, int] = {cls.msgname: mid for mid, cls in _mav.mavlink_map.items()}
 DEFAULT_SURFACE_PA = 101325.0
 DEPTH_FRESH_NS = 2_000_000_000  # SCALED_PRESSURE2 older than this: fall back to VFR_HUD
+ALTITUDE_FRESH_NS = 2_000_000_000  # a rangefinder reading older than this is no altitude
+DOWNWARD = 25  # MAV_SENSOR_ROTATION_PITCH_270
 EKF_POS_REL, EKF_POS_ABS, EKF_CONST_POS = 8, 16, 128
 TEXT_FAILSAFES = {
     "lost manual control": "pilot_input",
@@ -69,6 +71,8 @@ class TelemetryDecoder:
         self.depth_stamp_ns: int | None = None
         self._press_stamp_ns: int | None = None
         self.local: LocalPosition | None = None
+        self.altitude_m: float | None = None
+        self.altitude_stamp_ns: int | None = None
         self.position_ok = False
         self.battery_v: float | None = None
         self.battery_pct: float | None = None
@@ -153,6 +157,15 @@ class TelemetryDecoder:
         if self._press_stamp_ns is None or t_ns - self._press_stamp_ns > DEPTH_FRESH_NS:
             self.depth_m, self.depth_source, self.depth_stamp_ns = -float(msg.alt), "VFR_HUD", t_ns
 
+    def _on_distance_sensor(self, msg: Any, t_ns: int) -> None:
+        """A downward rangefinder (orientation 25, PITCH_270: a Ping sonar, or a DVL through BlueOS), in cm;
+        readings at or outside the sensor's own limits are no reading."""
+        if int(msg.orientation) != DOWNWARD:
+            return
+        cm, lo, hi = int(msg.current_distance), int(msg.min_distance), int(msg.max_distance)
+        self.altitude_m = cm / 100.0 if lo < cm < hi else None
+        self.altitude_stamp_ns = t_ns
+
     def _on_local_position_ned(self, msg: Any, t_ns: int) -> None:
         self.local = LocalPosition(
             t_ns, (float(msg.x), float(msg.y), float(msg.z)), (float(msg.vx), float(msg.vy), float(msg.vz))
@@ -198,6 +211,9 @@ class TelemetryDecoder:
             mode=self.mode,
             depth_m=self.depth_m,
             depth_source=self.depth_source,
+            altitude_m=self.altitude_m
+            if self.altitude_stamp_ns is not None and now_ns - self.altitude_stamp_ns <= ALTITUDE_FRESH_NS
+            else None,
             roll=att.roll if att else 0.0,
             pitch=att.pitch if att else 0.0,
             yaw=att.yaw if att else 0.0,

@@ -26,7 +26,9 @@ GROUPS: dict[str, tuple[int, str, tuple[str, ...]]] = {
     "POSITION": (6, "SR0_POSITION", ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")),
     "EXTRA1": (10, "SR0_EXTRA1", ("ATTITUDE", "AHRS2")),
     "EXTRA2": (11, "SR0_EXTRA2", ("VFR_HUD",)),
-    "EXTRA3": (12, "SR0_EXTRA3", ("AHRS", "SYSTEM_TIME", "BATTERY_STATUS", "EKF_STATUS_REPORT", "VIBRATION")),
+    "EXTRA3": (
+        12, "SR0_EXTRA3", ("AHRS", "SYSTEM_TIME", "DISTANCE_SENSOR", "BATTERY_STATUS", "EKF_STATUS_REPORT", "VIBRATION")
+    ),
 }
 STREAM_IDS = {sid: name for name, (sid, _, _) in GROUPS.items()}
 GROUP_OF = {msg: g for g, (_, _, msgs) in GROUPS.items() for msg in msgs}

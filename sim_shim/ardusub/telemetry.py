@@ -14,6 +14,7 @@ if TYPE_CHECKING:
 NAMED_VALUES = ("CamTilt", "CamPan", "TetherTrn", "Lights1", "Lights2", "PilotGain", "InputHold", "RollPitch")
 EKF_ATT, EKF_VEL_H, EKF_VEL_V, EKF_POS_REL, EKF_POS_ABS, EKF_POS_V = 1, 2, 4, 8, 16, 32
 EKF_CONST_POS, EKF_PRED_REL, EKF_PRED_ABS = 128, 256, 512
+RANGEFINDER_MIN_M, RANGEFINDER_MAX_M = 0.3, 30.0  # Blue Robotics Ping: 0.3 m to 30 m
 SENSORS_LEAK_EXT = 1  # MAV_SYS_STATUS_SENSOR_EXTENDED_PROPULSION? ArduSub uses the extended water bit
 
 
@@ -106,6 +107,16 @@ def build(emu: ArduSubEmulator, name: str) -> list[Any]:
         return [mav.rc_channels_encode(t_ms, 16, *([1500] * 18), 255)]
     if name == "AHRS":
         return [mav.ahrs_encode(0.0, 0.0, 0.0, 0.0, 0.0, 0.01, 0.01)]
+    if name == "DISTANCE_SENSOR":
+        # A downward rangefinder (Ping sonar, or a DVL's altitude through BlueOS), as ArduSub re-emits it:
+        # centimetres, orientation 25 (PITCH_270). Only where the vehicle model knows the seabed.
+        alt = getattr(emu.model, "altitude", None)
+        a = alt() if alt is not None else None
+        if a is None or not math.isfinite(a):
+            return []
+        cm = int(round(min(max(a, RANGEFINDER_MIN_M), RANGEFINDER_MAX_M) * 100))
+        return [mav.distance_sensor_encode(t_ms, int(RANGEFINDER_MIN_M * 100), int(RANGEFINDER_MAX_M * 100), cm,
+                                           1, 1, 25, 255)]
     if name == "VIBRATION":
         return [mav.vibration_encode(emu.now_ns // 1000, 0.01, 0.01, 0.01, 0, 0, 0)]
     return []
