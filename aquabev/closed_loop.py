@@ -296,6 +296,10 @@ class ClosedLoop:
         x = self.x
         while self.sim.t_ns < 2e9:  # telemetry, pose and the first frames before the start request
             self.tick()
+        if area is None:
+            from aquabev.dryrun import world_area
+
+            area = world_area(self.world, tuple(self.cfg.verifier.geofence))  # type: ignore[arg-type]
         params = MissionParams(
             time_limit_s,
             self.cfg.depth_m if depth_m is None else depth_m,

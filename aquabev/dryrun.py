@@ -103,6 +103,17 @@ def compact(rec: Path) -> int:
     return n
 
 
+def world_area(world_id: str, geofence: tuple[float, float, float, float]) -> list[float] | None:
+    """The search area of a simulated world: its extent ([x_min, y_min, x_max, y_max], north and east), inside
+    the mission's geofence; None when the two do not overlap."""
+    from sim_shim.worlds import make_world
+
+    n0, n1, e0, e1 = (float(v) for v in make_world(world_id).bounds)
+    x0, y0, x1, y1 = geofence
+    area = [max(n0, x0), max(e0, y0), min(n1, x1), min(e1, y1)]
+    return area if area[2] > area[0] and area[3] > area[1] else None
+
+
 class DryRun:
     def __init__(self, opts: DryRunOptions):
         if opts.frontend not in FRONTENDS:
@@ -131,7 +142,12 @@ class DryRun:
             print(f"[dry-run] {text}", file=sys.stderr, flush=True)
 
     def _start_mission(self, bus: Bus, timeout_s: float) -> dict[str, Any]:
-        body = {"time_limit_s": self.opts.time_limit_s}
+        body: dict[str, Any] = {"time_limit_s": self.opts.time_limit_s}
+        mission = getattr(self.prof, "mission", None)
+        if mission is not None:  # search the world, not the default fence: the simulator knows its extent
+            area = world_area(self.opts.world, tuple(mission.verifier.geofence))  # type: ignore[arg-type]
+            if area is not None:
+                body["area"] = area
         end = time.monotonic() + timeout_s
         last: dict[str, Any] = {}
         while time.monotonic() < end:

@@ -87,11 +87,21 @@ class PlannerConfig(_S):
     scan_rate_rad_s: float = 0.5
     local_failure_ticks: int = 5  # consecutive local-planner failures before that is a decision point
     min_frontier_m: float = 1.0  # frontiers closer than this to the vehicle are not worth a decision
+    gain_radius_m: float = 3.0  # a frontier's information gain: unexplored cells within this radius
+    min_gain_fraction: float = 0.1  # less unexplored than this share of that disc: a pocket, not a frontier
+    frontier_cost_offset_m: float = 3.0  # added to a frontier's path length in its score (gain per metre)
     approach_m: float = 0.8  # a centroid in blocked space is approached at the nearest reachable cell this close
     image_px: int = 512  # longest side of the rendered map image
 
     def __post_init__(self) -> None:
-        for name in ("arrival_radius_m", "stuck_window_s", "scan_s", "max_empty_decisions", "local_failure_ticks"):
+        for name in (
+            "arrival_radius_m",
+            "stuck_window_s",
+            "scan_s",
+            "max_empty_decisions",
+            "local_failure_ticks",
+            "gain_radius_m",
+        ):
             _positive(name, getattr(self, name))
 
 

@@ -65,6 +65,32 @@ def reachable(free: np.ndarray, start: tuple[int, int]) -> np.ndarray:
     return labels == labels[start]
 
 
+def wavefront_distance(
+    free: np.ndarray, start: tuple[int, int], goals: np.ndarray | None = None, max_steps: int = 600
+) -> np.ndarray:
+    """Steps from start through free cells (8-connected wavefront; a diagonal step counts one); -1 where
+    not reached. Stops once every cell of `goals` is reached, the wave dies out, or after max_steps."""
+    dist = np.full(free.shape, -1, dtype=np.int32)
+    if not free[start]:
+        return dist
+    passable = free.astype(np.uint8)
+    reached = np.zeros(free.shape, np.uint8)
+    reached[start] = 1
+    dist[start] = 0
+    kernel = np.ones((3, 3), np.uint8)
+    want = int(goals.sum()) if goals is not None else -1
+    for step in range(1, max_steps + 1):
+        grown = cv2.dilate(reached, kernel) & passable
+        new = grown > reached
+        if not new.any():
+            break
+        dist[new] = step
+        reached = grown
+        if want >= 0 and int((reached.astype(bool) & goals).sum()) >= want:
+            break
+    return dist
+
+
 def bfs_distance(free: np.ndarray, start: tuple[int, int]) -> np.ndarray:
     """Steps from start through free cells (4-connected); -1 where unreachable."""
     dist = np.full(free.shape, -1, dtype=np.int32)

@@ -1,7 +1,8 @@
 """The high-level planner, called at decision points: one interface, two backends.
 
 `offline` (the default) is deterministic and is not a VLM: the next uncovered centroid along the
-chain, else the nearest reachable frontier of the explored map. `openai` asks any OpenAI-compatible
+chain, else the frontier piece of the explored map with the best information gain per metre of path.
+`openai` asks any OpenAI-compatible
 chat-completions endpoint, sending the rendered map image as a data URL plus the task text, and reads
 a JSON waypoint; an unparseable or invalid answer, or an endpoint that fails after its retries, is
 counted and answered by `offline` instead. Every call is counted (`PlannerStats.calls`).
@@ -124,7 +125,7 @@ class OfflinePlanner(Planner):
             xy = approach(ctx, t.x, t.y, ctx.approach_m)
             if xy is not None and not _near_any(*xy, ctx.rejected + ctx.visited, 1.0):
                 return Waypoint(*xy, "chain", f"next uncovered target #{i + 1}")
-        return nearest_frontier(ctx, self.cfg.min_frontier_m)
+        return best_frontier(ctx, self.cfg)
 
 
 def approach(ctx: DecisionContext, x: float, y: float, radius_m: float) -> tuple[float, float] | None:
@@ -160,16 +161,86 @@ def frontier_mask(ctx: DecisionContext) -> np.ndarray:
     return out
 
 
-def nearest_frontier(ctx: DecisionContext, min_dist_m: float) -> Waypoint | None:
-    ix, iy = np.nonzero(frontier_mask(ctx))
-    if ix.size == 0:
-        return None
-    x, y = ctx.spec.center(ix, iy)
-    d = np.hypot(x - ctx.pose.x, y - ctx.pose.y)
-    order = np.argsort(d, kind="stable")
-    for k in order:
-        if d[k] >= min_dist_m and not _near_any(float(x[k]), float(y[k]), ctx.rejected + ctx.visited, 1.0):
-            return Waypoint(float(x[k]), float(y[k]), "frontier", "nearest reachable frontier")
+FRONTIER_PIECE_M = 2.0
+MIN_PIECE_CELLS = 3
+
+
+@dataclass
+class FrontierCluster:
+    x: float  # the waypoint: the cluster's cell nearest its centroid
+    y: float
+    cells: int
+    gain_cells: int  # unexplored cells inside the geofence within gain_radius_m of the waypoint
+    path_m: float  # along free space from the vehicle
+    score: float
+
+
+def frontier_clusters(ctx: DecisionContext, cfg: PlannerConfig) -> list[FrontierCluster]:
+    """Connected frontier clusters, each scored by information gain per metre of path (CORAL's choice):
+    gain = unexplored cells inside the geofence within `gain_radius_m` of the cluster's waypoint; cost =
+    the path length through free space plus `frontier_cost_offset_m` (so that a pocket next to the vehicle
+    does not beat open reef a few metres on), times a mild preference for the current heading. Clusters
+    with less gain than `min_gain_fraction` of that disc are pockets the camera has simply not looked into
+    from close by; they are left out, and do not keep the exploration from completing."""
+    from mission.grid import wavefront_distance
+
+    fm = frontier_mask(ctx)
+    n, labels = cv2.connectedComponents(fm.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return []
+    tile = max(1, int(round(FRONTIER_PIECE_M / ctx.spec.cell)))
+    spec = ctx.spec
+    start = spec.cell_of(ctx.pose.x, ctx.pose.y)
+    if start is None:
+        return []
+    reach = ctx.reach.copy()
+    reach[start] = True
+    dist = wavefront_distance(reach, start, fm)
+    # unexplored cells inside the geofence, summed over a disc around each cell (box filter of the count)
+    ix, iy = np.meshgrid(np.arange(spec.nx), np.arange(spec.ny), indexing="ij")
+    cx, cy = spec.center(ix, iy)
+    x0, y0, x1, y1 = ctx.geofence
+    unknown = (~ctx.explored & (cx >= x0) & (cx <= x1) & (cy >= y0) & (cy <= y1)).astype(np.float32)
+    r = max(1, int(round(cfg.gain_radius_m / spec.cell)))
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)).astype(np.float32)
+    gain_map = cv2.filter2D(unknown, -1, disc, borderType=cv2.BORDER_CONSTANT)
+    min_gain = cfg.min_gain_fraction * float(disc.sum())
+    out: list[FrontierCluster] = []
+    fx, fy = np.nonzero(labels)
+    # a connected frontier is cut into pieces of about FRONTIER_PIECE_M, each a candidate of its own: the
+    # first fan's frontier is one long arc, and one waypoint for all of it would retire it all at once
+    nt = spec.ny // tile + 1
+    key = (labels[fx, fy].astype(np.int64) * (spec.nx // tile + 1) + fx // tile) * nt + fy // tile
+    keys, inverse = np.unique(key, return_inverse=True)
+    for k in range(len(keys)):
+        sel = inverse == k
+        if int(sel.sum()) < MIN_PIECE_CELLS:
+            continue
+        ci, cj = fx[sel], fy[sel]
+        d = dist[ci, cj]
+        ok = d >= 0
+        if not ok.any():
+            continue
+        wx, wy = spec.center(ci, cj)
+        mx, my = float(wx.mean()), float(wy.mean())
+        j = int(np.argmin(np.hypot(wx - mx, wy - my)))
+        gain = float(gain_map[ci[j], cj[j]])
+        if gain < min_gain:
+            continue
+        path = float(d[ok].min()) * spec.cell if d[j] < 0 else float(d[j]) * spec.cell
+        bearing = math.atan2(float(wy[j]) - ctx.pose.y, float(wx[j]) - ctx.pose.x)
+        heading = 0.75 + 0.25 * math.cos(bearing - ctx.pose.yaw)
+        score = gain / (path + cfg.frontier_cost_offset_m) * heading
+        out.append(FrontierCluster(float(wx[j]), float(wy[j]), int(sel.sum()), int(gain), path, score))
+    return sorted(out, key=lambda c: (-c.score, c.x, c.y))
+
+
+def best_frontier(ctx: DecisionContext, cfg: PlannerConfig) -> Waypoint | None:
+    """The best-scoring frontier cluster at least min_frontier_m away, not one already visited or rejected."""
+    for c in frontier_clusters(ctx, cfg):
+        far = math.hypot(c.x - ctx.pose.x, c.y - ctx.pose.y) >= cfg.min_frontier_m
+        if far and not _near_any(c.x, c.y, ctx.rejected + ctx.visited, 1.0):
+            return Waypoint(c.x, c.y, "frontier", f"frontier: gain {c.gain_cells} cells over {c.path_m:.1f} m")
     return None
 
 

@@ -1,0 +1,173 @@
+"""The exploration core on synthetic maps, with no bus and no clock: completion only when nothing reachable is
+left to explore, frontier choice by information gain per metre, targets behind walls, the altitude hold."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bus.bev_grid import DEFAULT_GRID
+from bus.messages import LinkStats, VehicleState
+from mission.config import MapConfig, MissionConfig, PlannerConfig, VerifierConfig
+from mission.executor import MissionParams, State
+from mission.explorer import Explorer
+from mission.grid import GridSpec, clearance, reachable
+from mission.maps import Pose2D
+from mission.planner import DecisionContext, OfflinePlanner, frontier_clusters
+from mission.targets import Track
+
+S = 1_000_000_000
+FENCE = (-8.0, -8.0, 8.0, 8.0)
+
+
+def config() -> MissionConfig:
+    return MissionConfig(
+        maps=MapConfig(x_min_m=-10, x_max_m=10, y_min_m=-10, y_max_m=10),
+        verifier=VerifierConfig(geofence=FENCE),
+    )
+
+
+def blank_bev() -> dict[str, np.ndarray]:
+    return {f: np.zeros(DEFAULT_GRID.shape, np.float32) for f in ("structure", "target", "observability")}
+
+
+class Rig:
+    """An explorer fed a still vehicle: pose at the origin, armed in GUIDED, and empty BEV frames."""
+
+    def __init__(self, altitude: float | None = None, depth: float = 1.0):
+        self.x = Explorer(config(), inline=True)
+        self.t = S  # stamps start after 0 (0 means "never")
+        self.altitude, self.depth = altitude, depth
+        self.feed()
+
+    def feed(self) -> None:
+        x, t = self.x, self.t
+        x.on_pose(t, Pose2D(0.0, 0.0, 0.0, self.depth), (0.0, 0.0), t)
+        x.on_vehicle(VehicleState(stamp_ns=t, armed=True, mode="GUIDED", depth_m=self.depth,
+                                  altitude_m=self.altitude, link=LinkStats(up=True)), t)
+        x.on_bev(t - 1, blank_bev(), t)
+
+    def step(self, dt_s: float = 0.1):  # type: ignore[no-untyped-def]
+        self.t += int(dt_s * S)
+        self.feed()
+        return self.x.step(self.t)
+
+    def explore(self, x0: float, y0: float, x1: float, y1: float) -> None:
+        sp = self.x.maps.spec
+        a, b, _ = sp.index(x0, y0)
+        c, d, _ = sp.index(x1, y1)
+        self.x.maps.explored[int(a) : int(c) + 1, int(b) : int(d) + 1] = 1.0
+
+    def start(self, **kw) -> None:  # type: ignore[no-untyped-def]
+        ok, reason, _actions = self.x.start(MissionParams(600.0, 1.0, FENCE, **kw), self.t)
+        assert ok, reason
+        for _ in range(5):
+            self.step()
+        assert self.x.executor.state is State.EXPLORING
+
+
+def test_no_completion_while_a_reachable_frontier_exists_and_completion_after_it_is_explored() -> None:
+    r = Rig()
+    r.start()
+    r.explore(-2, -2, 2, 2)  # the first look around: everything else is frontier
+    r.x.waypoint = None
+    r.x.request_decision("test", r.t)
+    wp = r.x.waypoint
+    assert wp is not None and wp.source == "frontier" and not r.x.exploration_done
+    r.explore(-10, -10, 10, 10)  # now the whole fenced area is explored
+    for _ in range(int(3 * 14 / 0.1)):  # up to three decisions with a 12 s look-around between them
+        r.x.waypoint = None if r.x.waypoint is wp else r.x.waypoint
+        r.step()
+        if r.x.exploration_done:
+            break
+    assert r.x.exploration_done and r.x.waypoint is None
+    assert r.x.executor.state is State.EXPLORING or r.x.executor.state is State.RETURNING
+
+
+def test_a_pocket_the_camera_has_not_looked_into_is_not_a_frontier() -> None:
+    r = Rig()
+    r.start()
+    r.explore(-10, -10, 10, 10)
+    sp = r.x.maps.spec
+    a, b, _ = sp.index(3.0, 3.0)
+    r.x.maps.explored[int(a) : int(a) + 3, int(b) : int(b) + 3] = 0.0  # a 0.3 m hole in explored space
+    ctx = _ctx(r)
+    assert frontier_clusters(ctx, r.x.cfg.planner) == []
+    assert OfflinePlanner(r.x.cfg.planner).propose(ctx) is None
+
+
+def _ctx(r: Rig) -> DecisionContext:
+    _clr, free = r.x.free_space()
+    start = r.x.maps.spec.cell_of(0.0, 0.0)
+    assert start is not None
+    return DecisionContext(Pose2D(0, 0, 0), "test", r.x.tracker.chain(), r.x.maps.spec, free,
+                           reachable(free, start), r.x.maps.explored_mask(), FENCE)
+
+
+def test_frontier_choice_prefers_open_space_a_few_metres_on_to_a_sliver_next_to_the_vehicle() -> None:
+    spec = GridSpec.from_extent(-10, 10, -10, 10, 0.1)
+    explored = np.zeros(spec.shape, bool)
+
+    def fill(x0: float, y0: float, x1: float, y1: float, v: bool) -> None:
+        a, b, _ = spec.index(x0, y0)
+        c, d, _ = spec.index(x1, y1)
+        explored[int(a) : int(c) + 1, int(b) : int(d) + 1] = v
+
+    fill(-8, -8, 8, 8, True)  # everything explored but two unexplored regions:
+    fill(0.6, -0.4, 1.0, 0.4, False)  # a sliver just ahead (1 m), inside explored space
+    fill(5.0, -8, 8, 8, False)  # and open water 5 m ahead, to the fence
+    free = clearance(np.zeros(spec.shape, bool), spec.cell) > 0.35
+    start = spec.cell_of(0.0, 0.0)
+    assert start is not None
+    ctx = DecisionContext(Pose2D(0, 0, 0), "test", [], spec, free, reachable(free, start), explored, FENCE)
+    wp = OfflinePlanner(PlannerConfig()).propose(ctx)
+    assert wp is not None and wp.source == "frontier" and wp.x > 4.0, wp
+    # with the open water explored, nothing is left but the sliver, which is a pocket: nothing to do
+    fill(5.0, -8, 8, 8, True)
+    assert OfflinePlanner(PlannerConfig()).propose(ctx) is None
+
+
+def test_a_target_behind_a_wall_is_not_retried_and_does_not_block_completion() -> None:
+    spec = GridSpec.from_extent(-10, 10, -10, 10, 0.1)
+    obst = np.zeros(spec.shape, bool)
+
+    def box(x0: float, y0: float, x1: float, y1: float) -> None:
+        a, b, _ = spec.index(x0, y0)
+        c, d, _ = spec.index(x1, y1)
+        obst[int(a) : int(c) + 1, int(b) : int(d) + 1] = True
+
+    for x0, y0, x1, y1 in ((3, 3, 3, 7), (3, 3, 7, 3), (7, 3, 7, 7), (3, 7, 7, 7)):  # a closed room
+        box(x0, y0, x1, y1)
+    free = clearance(obst, spec.cell) > 0.35
+    start = spec.cell_of(0.0, 0.0)
+    assert start is not None
+    explored = np.ones(spec.shape, bool)
+    inside = Track(1, 5.0, 5.0)  # seen over the wall, never reachable
+    ctx = DecisionContext(Pose2D(0, 0, 0), "test", [inside], spec, free, reachable(free, start), explored, FENCE)
+    assert OfflinePlanner(PlannerConfig()).propose(ctx) is None  # not a waypoint, and nothing else to do
+    outside = Track(2, -4.0, 2.0)
+    ctx.chain = [inside, outside]
+    wp = OfflinePlanner(PlannerConfig()).propose(ctx)
+    assert wp is not None and (wp.x, wp.y, wp.source) == (-4.0, 2.0, "chain")
+
+
+def test_altitude_hold_drives_to_the_altitude_and_falls_back_to_depth_without_one() -> None:
+    r = Rig(altitude=3.0, depth=1.0)
+    ok, _reason, _ = r.x.start(MissionParams(600.0, 1.0, FENCE, altitude_m=1.4), r.t)
+    assert ok
+    out = r.step()
+    assert r.x.executor.state is State.ARMING  # 3.0 m up: not yet at the mission altitude
+    c = out.command
+    assert c is not None and c.vz > 0 and math.isclose(c.vz, r.x.cfg.executor.vz_max)  # down, at the limit
+    r.altitude = 1.5
+    r.step()
+    assert r.x.executor.state is State.EXPLORING  # within the tolerance
+    out = r.step()
+    assert out.command is not None and math.isclose(out.command.vz, 0.05)  # 0.1 m too high: down, gently
+    r.altitude = 1.3
+    out = r.step()
+    assert out.command is not None and math.isclose(out.command.vz, -0.05)  # 0.1 m too low: up
+    r.altitude = None  # the rangefinder lost the seabed: hold depth_m (at depth already: no vertical speed)
+    out = r.step()
+    assert out.command is not None and out.command.vz == 0.0
