@@ -55,8 +55,52 @@ class LoopResult:
     transitions: list[str] = field(default_factory=list)
     log: list[str] = field(default_factory=list)
 
+    deviations: int = 0
+
     def metrics(self) -> dict[str, Any]:
         return {k: v for k, v in self.__dict__.items() if k not in ("trajectory", "log")}
+
+    def row(self) -> dict[str, Any]:
+        """The result as a row of `aquabev bench nav` (the keys the dry run reports, plus this loop's own)."""
+        return {
+            "world": self.world,
+            "frontend": self.frontend,
+            "state": self.state,
+            "coverage_pct": self.coverage_pct,
+            "targets_covered": self.covered,
+            "targets_total": self.targets,
+            "time_s": self.mission_s,
+            "collisions": self.collisions,
+            "vlm_calls": self.planner_calls,
+            "deviations": self.deviations,
+            "explored_area_m2": self.explored_m2,
+            "wall_s": self.wall_s,
+            "sim_s": self.sim_s,
+            "real_time_factor": round(self.sim_s / self.wall_s, 2) if self.wall_s > 0 else None,
+            "coverage_time_s": self.coverage_time_s,
+            "path_m": self.path_m,
+            "loop": "in-process",
+            "trajectory": [[n, e] for _t, n, e in self.trajectory],
+        }
+
+
+def run_case(world: str, frontend: str, time_limit_s: float, out_dir: str | None = None) -> dict[str, Any]:
+    """One closed-loop run as a bench row; with out_dir, its metrics, log and transitions are written there.
+    A run that cannot start is a FAILED row with the error, not an exception."""
+    import json
+
+    try:
+        res = ClosedLoop(world, frontend).run(time_limit_s)
+    except (RuntimeError, ValueError, OSError) as e:
+        return {"world": world, "frontend": frontend, "state": "FAILED", "error": f"{type(e).__name__}: {e}"}
+    row = res.row()
+    if out_dir is not None:
+        d = Path(out_dir)
+        d.mkdir(parents=True, exist_ok=True)
+        (d / "metrics.json").write_text(json.dumps(res.metrics(), indent=1))
+        (d / "mission.log").write_text("\n".join(res.transitions + [""] + res.log) + "\n")
+        row["run_dir"] = str(d)
+    return row
 
 
 class FrontEnd:
@@ -195,9 +239,9 @@ class ClosedLoop:
             self.emu.disarm("mission")
 
     def _setpoint(self, c: Command) -> None:
-        from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
         from bus.messages import Setpoint
+        from vehicle.link import setpoint_message
         from vehicle.safety import clamp_setpoint
 
         if self.holding or self.emu.mode != self.M.GUIDED:
@@ -210,25 +254,7 @@ class ClosedLoop:
         wire = clamp_setpoint(sp, here, self.safety, self.poly, c.stamp_ns)  # type: ignore[arg-type]
         if wire is None:
             return
-        p, v = wire.position or (0.0, 0.0, 0.0), wire.velocity or (0.0, 0.0, 0.0)
-        msg = mavlink.MAVLink_set_position_target_local_ned_message(
-            c.stamp_ns // 1_000_000 % 2**32,
-            1,
-            1,
-            1,
-            wire.type_mask(),
-            p[0],
-            p[1],
-            p[2],
-            v[0],
-            v[1],
-            v[2],
-            0.0,
-            0.0,
-            0.0,
-            wire.yaw or 0.0,
-            wire.yaw_rate or 0.0,
-        )
+        msg = setpoint_message(self.emu.mav, wire, c.stamp_ns, 1, 1)  # what the vehicle service sends
         self.emu._position_target(msg, self.emu.t_s)
 
     # --- the loop ---------------------------------------------------------------------------------------
@@ -343,3 +369,66 @@ class ClosedLoop:
             transitions=trans,
             log=self.log,
         )
+
+
+def register(sub: Any) -> None:
+    """`aquabev sim loop`: one closed-loop mission in one process."""
+    p = sub.add_parser(
+        "loop",
+        help="one mission in the synchronous closed loop (simulator + front end + mission core, one process)",
+        description=__doc__,
+    )
+    p.add_argument("--world", default="L-1", help="world id (default L-1)")
+    p.add_argument("--frontend", default="aquabev-nav", choices=FRONTENDS, help="front end (default aquabev-nav)")
+    p.add_argument("--time-limit", type=float, default=600.0, metavar="S", help="mission time limit, simulated s")
+    p.add_argument("--out", metavar="DIR", help="write metrics.json, mission.log and the trajectory figure here")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    p.set_defaults(func=_cli)
+
+
+def _cli(args: Any) -> int:
+    import json
+
+    from rich.console import Console
+    from rich.progress import Progress
+
+    from aquabev.errors import UsageError
+    from sim_shim.worlds import WorldIdError, parse_world_id
+
+    try:
+        parse_world_id(args.world)
+    except WorldIdError as e:
+        raise UsageError(f"--world: {e}") from None
+    if not args.time_limit > 0:
+        raise UsageError(f"--time-limit: expected a positive number of seconds, found {args.time_limit}")
+    con = Console(stderr=True)
+    loop = ClosedLoop(args.world, args.frontend)
+    with Progress(console=con, transient=True, disable=args.json) as bar:
+        task = bar.add_task(f"{args.world} {args.frontend}", total=1.0)
+        res = loop.run(args.time_limit, progress=lambda t, total: bar.update(task, completed=t / total))
+    if args.out:
+        from aquabev.navbench import figures
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "metrics.json").write_text(json.dumps(res.metrics(), indent=1))
+        (out / "mission.log").write_text("\n".join(res.transitions + [""] + res.log) + "\n")
+        figures([{**res.row(), "run_dir": str(out)}], out)
+    if args.json:
+        print(json.dumps(res.metrics(), indent=1))
+        return 0
+    rows = [
+        ("state", res.state),
+        ("coverage", f"{res.coverage_pct:.1f} % ({res.covered}/{res.targets} clusters)"),
+        ("coverage reached at", f"{res.coverage_time_s:.1f} s"),
+        ("collisions", str(res.collisions)),
+        ("explored", f"{res.explored_m2:.1f} m²"),
+        ("path", f"{res.path_m:.1f} m"),
+        ("planner calls", str(res.planner_calls)),
+        ("mission time", f"{res.mission_s:.1f} s"),
+        ("simulated / wall", f"{res.sim_s:.1f} s / {res.wall_s:.1f} s ({res.sim_s / max(res.wall_s, 1e-9):.1f}×)"),
+    ]
+    print(f" closed loop: world {res.world}, front end {res.frontend}")
+    for k, v in rows:
+        print(f" {k:<24}│ {v:>28}")
+    return 0

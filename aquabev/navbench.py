@@ -23,27 +23,67 @@ from aquabev.errors import CliError
 DEFAULT_WORLDS = [f"{t}-{s}" for t in "LSOKE" for s in (1, 2)]
 # "truth" (the simulator's geometry labels as perception/bev) is the upper bound the others are read against.
 DEFAULT_FRONTENDS = ["aquabev-nav", "aquabev", "depth", "oracle", "truth"]
-COLORS = {"aquabev-nav": "tab:blue", "aquabev": "tab:green", "depth": "tab:orange", "oracle": "tab:purple",
-          "truth": "black"}
+COLORS = {
+    "aquabev-nav": "tab:blue",
+    "aquabev": "tab:green",
+    "depth": "tab:orange",
+    "oracle": "tab:purple",
+    "truth": "black",
+}
 
 
-def run_all(worlds: list[str], frontends: list[str], time_limit_s: float, speed: float, runs_dir: Path,
-            progress: Any = None, jobs: int = 1) -> list[dict[str, Any]]:
-    """One isolated dry run per (world, front end), `jobs` at a time (each on its own free ports); rows in
-    (world, front end) order whatever order they finish in. results.json is rewritten after every run."""
+def run_all(
+    worlds: list[str],
+    frontends: list[str],
+    time_limit_s: float,
+    speed: float,
+    runs_dir: Path,
+    progress: Any = None,
+    jobs: int = 1,
+    loop: str = "processes",
+) -> list[dict[str, Any]]:
+    """One run per (world, front end), `jobs` at a time; rows in (world, front end) order whatever order they
+    finish in. results.json is rewritten after every run. loop "processes": an isolated dry run of the real
+    stack (each on its own free ports); "in-process": the synchronous closed loop (aquabev/closed_loop.py),
+    each in a process of its own."""
     cases = [(w, f) for w in worlds for f in frontends]
     done: dict[tuple[str, str], dict[str, Any]] = {}
     lock = threading.Lock()
+    pool_procs = None
+    if loop == "in-process":
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        pool_procs = ProcessPoolExecutor(max(1, jobs), mp_context=multiprocessing.get_context("spawn"))
+    elif loop != "processes":
+        raise CliError(f"--loop: expected processes or in-process, found {loop!r}", 2)
 
     def one(case: tuple[str, str]) -> None:
         w, f = case
         out = runs_dir / f"{w}-{f}"
         t0 = time.monotonic()
-        try:
-            res = DryRun(DryRunOptions(world=w, frontend=f, time_limit_s=time_limit_s, speed=speed, out_dir=out,
-                                       quiet=True, isolated=True)).run()
-        except CliError as e:
-            res = {"world": w, "frontend": f, "state": "FAILED", "error": str(e)}
+        if pool_procs is not None:
+            from aquabev.closed_loop import run_case
+
+            try:
+                res = pool_procs.submit(run_case, w, f, time_limit_s, str(out)).result()
+            except Exception as e:  # a crashed worker is a failed row, not a silent gap
+                res = {"world": w, "frontend": f, "state": "FAILED", "error": f"{type(e).__name__}: {e}"}
+        else:
+            try:
+                res = DryRun(
+                    DryRunOptions(
+                        world=w,
+                        frontend=f,
+                        time_limit_s=time_limit_s,
+                        speed=speed,
+                        out_dir=out,
+                        quiet=True,
+                        isolated=True,
+                    )
+                ).run()
+            except CliError as e:
+                res = {"world": w, "frontend": f, "state": "FAILED", "error": str(e)}
         res["run_dir"] = str(out)
         res["wall_s"] = round(time.monotonic() - t0, 1)
         with lock:
@@ -53,8 +93,12 @@ def run_all(worlds: list[str], frontends: list[str], time_limit_s: float, speed:
             if progress:
                 progress(res)
 
-    with ThreadPoolExecutor(max(1, jobs)) as pool:
-        list(pool.map(one, cases))
+    try:
+        with ThreadPoolExecutor(max(1, jobs)) as pool:
+            list(pool.map(one, cases))
+    finally:
+        if pool_procs is not None:
+            pool_procs.shutdown()
     return [done[c] for c in cases]
 
 
@@ -94,10 +138,14 @@ def markdown(rows: list[dict[str, Any]], command: str, time_limit_s: float) -> s
             f" {sum(r.get('collisions', 0) for r in ok)} | {_mean(fr, 'vlm_calls'):.0f} |"
             f" {_mean(fr, 'deviations'):.1f} | {_mean(fr, 'explored_area_m2'):.1f} |"
         )
-    lines += ["", "## Every run", "",
-              "| world | front end | state | coverage % | clusters | time s | collisions | planner calls |"
-              " deviations | explored m² | real-time factor |",
-              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines += [
+        "",
+        "## Every run",
+        "",
+        "| world | front end | state | coverage % | clusters | time s | collisions | planner calls |"
+        " deviations | explored m² | real-time factor |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for r in rows:
         if measured(r):
             lines.append(
@@ -106,8 +154,7 @@ def markdown(rows: list[dict[str, Any]], command: str, time_limit_s: float) -> s
                 f" {r['vlm_calls']} | {r['deviations']} | {r['explored_area_m2']:.1f} | {r.get('real_time_factor')} |"
             )
         else:
-            lines.append(f"| {r['world']} | {r['frontend']} | {r['state']} | {r.get('error', '')} |"
-                         " | | | | | | |")
+            lines.append(f"| {r['world']} | {r['frontend']} | {r['state']} | {r.get('error', '')} | | | | | | | |")
     return "\n".join(lines) + "\n"
 
 
@@ -128,20 +175,31 @@ def figures(rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
         world = make_world(wid)
         for st in world.structures:
             for part in st.parts:
-                ax.add_patch(plt.Circle((part.center[1], part.center[0]), part.footprint_radius(), color="0.4",
-                                        alpha=0.6))
+                ax.add_patch(
+                    plt.Circle((part.center[1], part.center[0]), part.footprint_radius(), color="0.4", alpha=0.6)
+                )
         for tg in world.targets:
             ax.add_patch(plt.Circle((tg.position[1], tg.position[0]), tg.radius_m, color="tab:red", alpha=0.3))
         for r in world_rows:
             rec = Path(r.get("run_dir", "")) / "recording.mcap"
-            if r["world"] != wid or not measured(r) or not rec.is_file():
+            if r["world"] != wid or not measured(r):
                 continue
-            s = summarize(rec)
-            if s["trajectory"]:
-                n = [p[0] for p in s["trajectory"]]
-                e = [p[1] for p in s["trajectory"]]
-                ax.plot(e, n, color=COLORS.get(r["frontend"], "k"), lw=1.4,
-                        label=f"{r['frontend']} ({r['coverage_pct']:.0f} %)")
+            if r.get("trajectory"):  # the in-process loop keeps its track in the row
+                traj = r["trajectory"]
+            elif rec.is_file():
+                traj = summarize(rec)["trajectory"]
+            else:
+                continue
+            if traj:
+                n = [p[0] for p in traj]
+                e = [p[1] for p in traj]
+                ax.plot(
+                    e,
+                    n,
+                    color=COLORS.get(r["frontend"], "k"),
+                    lw=1.4,
+                    label=f"{r['frontend']} ({r['coverage_pct']:.0f} %)",
+                )
         ax.set_aspect("equal")
         ax.set_title(f"{wid}: trajectories (red: target clusters, grey: structures)")
         ax.set_xlabel("east (m)")

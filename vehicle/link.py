@@ -128,9 +128,7 @@ class Link:
     # --- lifecycle -------------------------------------------------------------------------------
     def open(self) -> None:
         """Open the connection (raises connection.LinkOpenError) and start the link thread."""
-        self.conn = connection.open_connection(
-            self.conn_spec, self.cfg.source_system, self.cfg.source_component
-        )
+        self.conn = connection.open_connection(self.conn_spec, self.cfg.source_system, self.cfg.source_component)
         self._thread = threading.Thread(target=self._run, name="mavlink-link", daemon=True)
         self._thread.start()
 
@@ -169,8 +167,7 @@ class Link:
         old, self._setpoint = self._setpoint, sp
         if sp is not None and (
             old is None
-            or (old.position, old.velocity, old.yaw, old.yaw_rate)
-            != (sp.position, sp.velocity, sp.yaw, sp.yaw_rate)
+            or (old.position, old.velocity, old.yaw, old.yaw_rate) != (sp.position, sp.velocity, sp.yaw, sp.yaw_rate)
         ):
             self._setpoint_dirty = True
             self._wake()
@@ -321,15 +318,9 @@ class Link:
             gcs = self.cfg.source_system == 255
             mav.heartbeat_send(6 if gcs else 18, 8, 0, 0, 4)  # GCS or ONBOARD_CONTROLLER, autopilot INVALID
             self.sent["HEARTBEAT"] = self.sent.get("HEARTBEAT", 0) + 1
-        if (
-            self.up
-            and self.hb.stamp_ns is not None
-            and now - self.hb.stamp_ns > self.cfg.link_timeout_s * 1e9
-        ):
+        if self.up and self.hb.stamp_ns is not None and now - self.hb.stamp_ns > self.cfg.link_timeout_s * 1e9:
             self.up = False
-            self.events.put(
-                LinkEvent("lost", now, f"no autopilot heartbeat for {self.cfg.link_timeout_s:g} s")
-            )
+            self.events.put(LinkEvent("lost", now, f"no autopilot heartbeat for {self.cfg.link_timeout_s:g} s"))
         if self.up and self._due("rates", self.cfg.rate_request_period_s, now):
             from vehicle.telemetry import MESSAGE_IDS
 
@@ -338,9 +329,7 @@ class Link:
             for p in ("BARO2_GND_PRESS", "BARO_SPEC_GRAV"):
                 mav.param_request_read_send(self.cfg.target_system, self.cfg.target_component, p.encode(), -1)
         if self.cfg.pilot_input_failsafe and self._due("manual", self.cfg.manual_control_period_s, now):
-            mav.manual_control_send(
-                self.cfg.target_system, 0, 0, 500, 0, 0
-            )  # neutral; z 500 is ArduSub's zero
+            mav.manual_control_send(self.cfg.target_system, 0, 0, 500, 0, 0)  # neutral; z 500 is ArduSub's zero
             self.sent["MANUAL_CONTROL"] = self.sent.get("MANUAL_CONTROL", 0) + 1
         sp = self._setpoint
         if (
@@ -353,26 +342,8 @@ class Link:
             self._send_setpoint(sp)
 
     def _send_setpoint(self, sp: WireSetpoint) -> None:
-        p = sp.position or (0.0, 0.0, 0.0)
-        v = sp.velocity or (0.0, 0.0, 0.0)
-        self.conn.mav.set_position_target_local_ned_send(
-            self.clock.now_ns() // 1_000_000 % 2**32,
-            self.cfg.target_system,
-            self.cfg.target_component,
-            MAV_FRAME_LOCAL_NED,
-            sp.type_mask(),
-            p[0],
-            p[1],
-            p[2],
-            v[0],
-            v[1],
-            v[2],
-            0.0,
-            0.0,
-            0.0,
-            sp.yaw or 0.0,
-            sp.yaw_rate or 0.0,
-        )
+        mav = self.conn.mav
+        mav.send(setpoint_message(mav, sp, self.clock.now_ns(), self.cfg.target_system, self.cfg.target_component))
         self.sent["SET_POSITION_TARGET_LOCAL_NED"] = self.sent.get("SET_POSITION_TARGET_LOCAL_NED", 0) + 1
         if self.on_setpoint_sent is not None:
             self.on_setpoint_sent(sp, time.perf_counter_ns())
@@ -456,3 +427,27 @@ class Link:
             self._finish(c, "ACCEPTED")
         else:
             c.confirm_deadline = time.monotonic() + self.cfg.confirm_timeout_s
+
+
+def setpoint_message(mav: Any, sp: WireSetpoint, now_ns: int, target_system: int, target_component: int) -> Any:
+    """The SET_POSITION_TARGET_LOCAL_NED that carries a (clamped) setpoint to ArduSub."""
+    p = sp.position or (0.0, 0.0, 0.0)
+    v = sp.velocity or (0.0, 0.0, 0.0)
+    return mav.set_position_target_local_ned_encode(
+        now_ns // 1_000_000 % 2**32,
+        target_system,
+        target_component,
+        MAV_FRAME_LOCAL_NED,
+        sp.type_mask(),
+        p[0],
+        p[1],
+        p[2],
+        v[0],
+        v[1],
+        v[2],
+        0.0,
+        0.0,
+        0.0,
+        sp.yaw or 0.0,
+        sp.yaw_rate or 0.0,
+    )

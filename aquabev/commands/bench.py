@@ -17,7 +17,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     n.add_argument("--worlds", nargs="+", default=DEFAULT_WORLDS, metavar="ID",
                    help="world ids (default: the ten reefs, L S O K E × seeds 1 2)")
     n.add_argument("--frontends", nargs="+", default=DEFAULT_FRONTENDS, metavar="NAME",
-                   choices=DEFAULT_FRONTENDS, help="front ends (default: all four)")
+                   choices=DEFAULT_FRONTENDS, help="front ends (default: all five)")
+    n.add_argument("--loop", choices=["processes", "in-process"], default="processes",
+                   help="processes (default): dry runs of the real stack; in-process: the synchronous closed loop"
+                        " in one process per run (aquabev sim loop), the same at any machine speed")
     n.add_argument("--jobs", type=int, default=1, metavar="N",
                    help="dry runs at a time, each on its own ports (2 on this 2-core machine with --speed 1)")
     n.add_argument("--time-limit", type=float, default=180.0, metavar="S", help="mission time limit, simulated s")
@@ -53,7 +56,8 @@ def nav(args: argparse.Namespace) -> int:
     else:
         command, time_limit = navbench.command_line(), args.time_limit
         navbench.save_command(runs, command, time_limit)
-        rows = navbench.run_all(args.worlds, args.frontends, args.time_limit, args.speed, runs, progress, args.jobs)
+        rows = navbench.run_all(args.worlds, args.frontends, args.time_limit, args.speed, runs, progress, args.jobs,
+                                args.loop)
     out.mkdir(parents=True, exist_ok=True)
     (out / "navigation.md").write_text(navbench.markdown(rows, command, time_limit))
     figs = navbench.figures(rows, out)

@@ -12,6 +12,7 @@ SIM_MODULES: list[str] = [
     "sim_shim.worlds.cli",
     "sim_shim.dataset",
     "sim_shim.labels_check",
+    "aquabev.closed_loop",
 ]
 
 
