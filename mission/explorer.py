@@ -282,16 +282,12 @@ class Explorer:
         return p.depth_m if p is not None else self.cfg.depth_m
 
     def free_space(self) -> tuple[np.ndarray, np.ndarray]:
-        """(clearance in metres, traversable cells)."""
-        obstacles = self.maps.obstacles()
-        latest = self.poses.latest()
-        if latest is not None:
-            # The hull occupies its own footprint, so anything mapped there is a false positive (a
-            # near-field prediction right in front of the camera): clear it, as robot costmaps do, or
-            # every rollout would start "in collision" and the vehicle could never move.
-            r = int(math.ceil(self.cfg.mddp.hull_radius_m / self.maps.spec.cell))
-            obstacles = obstacles & ~disc(obstacles.shape, self.maps.spec.cell_of(latest[1].x, latest[1].y), r)
-        clr = clearance(obstacles, self.maps.spec.cell)
+        """(clearance in metres, traversable cells). Obstacles under the vehicle's own footprint are kept: the
+        map fuses only cells the camera observed, which at the mission altitude begin ~3 m ahead, so a structure
+        mapped there was seen from afar, not invented in the near field. (Clearing the footprint, as before,
+        erased a real structure the vehicle had drifted against, and MDDP then drove into it.) A vehicle inside
+        the hull radius escapes: MDDP takes only rollouts that move it away (mission/mddp.py)."""
+        clr = clearance(self.maps.obstacles(), self.maps.spec.cell)
         return clr, clr > self.cfg.mddp.hull_radius_m
 
     def _leave_waypoint(self) -> None:

@@ -4,10 +4,12 @@ After DDP's `DDPMPPIPlanner` (CORAL's low-level planner): each command pair is r
 steps with time steps growing linearly from `dt_first_s` to `dt_last_s` (about 2 s), the vehicle's
 speed approaching the command under acceleration limits. Costs (each normalised over the admissible
 rollouts): obstacle (clearance), goal distance, path distance, orientation to the goal and speed.
-Rollouts that come within the hull radius of an obstacle (or leave the map) are dropped; the
-command is the mean of the admissible commands weighted by exp(−(J − J_min)/λ). If that mean
-itself collides (an average of "left" and "right" around an obstacle), the best rollout's command
-is used instead. No admissible rollout is a failure. Pure numpy.
+Rollouts that come within the hull radius of an obstacle (or leave the map) are dropped; a vehicle
+already within it (it drifted, or the obstacle was mapped late) may only take rollouts that get no
+closer (turning away on the spot, or moving off), scored by the clearance where they end. The command
+is the mean of the admissible commands weighted by exp(−(J − J_min)/λ). If that mean itself collides
+(an average of "left" and "right" around an obstacle), the best rollout's command is used instead. No
+admissible rollout is a failure. Pure numpy.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ import numpy as np
 
 from mission.config import MddpConfig
 from mission.grid import GridSpec
+
+ESCAPE_SLACK_M = 0.02  # an escaping rollout may come this much closer on its way (cell quantisation)
 
 
 @dataclass(frozen=True)
@@ -91,7 +95,11 @@ class Mddp:
         traj = self.rollout(s, vc, wc)
         clr = self._clearance_along(traj, clearance, spec)
         min_clr = clr.min(axis=1)
-        ok = min_clr > c.hull_radius_m
+        here = self._clearance_along(np.array([[[s.x, s.y, s.yaw]]]), clearance, spec)[0, 0]
+        escaping = here <= c.hull_radius_m
+        # Already closer to an obstacle than the hull allows (a drift, or an obstacle mapped late): only
+        # rollouts that get no closer on the way may be taken (turning away, moving off), never one into it.
+        ok = (min_clr >= here - ESCAPE_SLACK_M) & (min_clr > 0) if escaping else min_clr > c.hull_radius_m
         if not ok.any():
             return MddpResult(False, sampled=vc.size, reason="no admissible rollout: every rollout collides")
         idx = np.nonzero(ok)[0]
@@ -99,7 +107,8 @@ class Mddp:
         end = t[:, -1, :]
         gx, gy = goal
         goal_d = np.hypot(end[:, 0] - gx, end[:, 1] - gy)
-        obst = np.clip(c.clearance_m - min_clr[idx], 0.0, None)
+        # escaping, every admissible rollout's minimum is where it starts: score where it ends instead
+        obst = np.clip(c.clearance_m - (clr[idx, -1] if escaping else min_clr[idx]), 0.0, None)
         bearing = np.arctan2(gy - end[:, 1], gx - end[:, 0])
         orient = np.abs((end[:, 2] - bearing + np.pi) % (2 * np.pi) - np.pi)
         orient = np.where(goal_d < 0.3, 0.0, orient)
@@ -125,7 +134,9 @@ class Mddp:
         v, w = float(wts @ vc[idx]), float(wts @ wc[idx])
         best = int(np.argmin(cost))
         mean_traj = self.rollout(s, np.array([v]), np.array([w]))
-        if self._clearance_along(mean_traj, clearance, spec).min() <= c.hull_radius_m:
+        mean_clr = self._clearance_along(mean_traj, clearance, spec)
+        limit = here - ESCAPE_SLACK_M if escaping else c.hull_radius_m + 1e-12
+        if mean_clr.min() < limit:
             v, w = float(vc[idx][best]), float(wc[idx][best])
             mean_traj = t[best : best + 1]
         return MddpResult(True, v, w, admissible=len(idx), sampled=vc.size, trajectory=mean_traj[0, :, :2])

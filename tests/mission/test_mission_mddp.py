@@ -54,11 +54,18 @@ def test_reaches_the_goal_around_an_obstacle_without_entering_inflated_cells() -
     assert max(abs(y) for _x, y in visited) > 1.5  # it went around, not through
 
 
-def test_boxed_in_is_a_failure() -> None:
+def test_boxed_in_it_does_not_move() -> None:
     obst = block(-0.4, -0.4, 0.4, 0.4) & ~block(-0.05, -0.05, 0.05, 0.05)  # walls within the hull radius
     clr = clearance(obst, SPEC.cell)
     r = Mddp(CFG).plan(UnicycleState(0.0, 0.0, 0.0), (5.0, 0.0), clr, SPEC)
-    assert not r.ok and r.admissible == 0 and "collides" in r.reason
+    # already inside the hull radius: only rollouts that get no closer are admissible, and inside the box that
+    # is turning on the spot or creeping inside the hole (the mission's stuck window makes it a decision point)
+    here = float(clr[SPEC.cell_of(0.0, 0.0)])
+    ix, iy, _ = SPEC.index(r.trajectory[:, 0], r.trajectory[:, 1])
+    assert r.ok and clr[ix, iy].min() >= here - 0.021 and np.abs(r.trajectory).max() < 0.1
+    moving = np.zeros(SPEC.shape, bool) | block(-0.4, -0.4, 0.4, 0.4)  # no hole at all: it sits in an obstacle
+    r2 = Mddp(CFG).plan(UnicycleState(0.0, 0.0, 0.0), (5.0, 0.0), clearance(moving, SPEC.cell), SPEC)
+    assert not r2.ok and r2.admissible == 0 and "collides" in r2.reason
 
 
 def test_too_fast_to_stop_before_a_wall_is_a_failure() -> None:
@@ -72,3 +79,29 @@ def test_free_space_drives_straight_at_the_goal() -> None:
     clr = clearance(np.zeros(SPEC.shape, bool), SPEC.cell)
     r = Mddp(CFG).plan(UnicycleState(0.0, 0.0, 0.0, v=0.3), (6.0, 0.0), clr, SPEC)
     assert r.ok and r.v > 0.3 and abs(r.w) < 0.1
+
+
+def test_a_vehicle_inside_the_hull_radius_never_closes_in_and_leaves_for_a_goal_away() -> None:
+    obst = block(2.0, -1.0, 2.5, 1.0)  # a wall 0.25 m ahead of the hull's centre: inside the 0.35 m radius
+    clr = clearance(obst, SPEC.cell)
+    m = Mddp(CFG)
+    s0 = UnicycleState(1.75, 0.0, 0.0, 0.1, 0.0)  # facing the wall, creeping towards it
+    start = float(clr[SPEC.cell_of(s0.x, s0.y)])
+    assert start <= CFG.hull_radius_m
+
+    def fly(goal: tuple[float, float], steps: int) -> UnicycleState:
+        s = s0
+        for _ in range(steps):
+            r = m.plan(s, goal, clr, SPEC)
+            assert r.ok, r.reason
+            ix, iy, _ = SPEC.index(r.trajectory[:, 0], r.trajectory[:, 1])
+            assert clr[ix, iy].min() >= start - 0.021  # no rollout it takes comes closer
+            s = step_unicycle(s, r.v, r.w, 0.1, CFG)
+            cell = SPEC.cell_of(s.x, s.y)
+            assert cell is not None and clr[cell] >= start - 0.021
+        return s
+
+    s = fly((6.0, 0.0), 50)  # the goal is straight through the wall: it holds off, it does not push on
+    assert s.x < 1.8
+    s = fly((-3.0, 1.0), 200)  # a goal away from it: it turns and leaves, within 20 s
+    assert clr[SPEC.cell_of(s.x, s.y)] > CFG.hull_radius_m and s.x < 1.5
