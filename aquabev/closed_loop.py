@@ -56,6 +56,7 @@ class LoopResult:
     log: list[str] = field(default_factory=list)
 
     deviations: int = 0
+    turn_jerk_rad_s2: float = 0.0  # mean |Δω| per second of the commanded yaw rate: zig-zag
 
     def metrics(self) -> dict[str, Any]:
         return {k: v for k, v in self.__dict__.items() if k not in ("trajectory", "log")}
@@ -79,6 +80,8 @@ class LoopResult:
             "real_time_factor": round(self.sim_s / self.wall_s, 2) if self.wall_s > 0 else None,
             "coverage_time_s": self.coverage_time_s,
             "path_m": self.path_m,
+            "turn_jerk_rad_s2": self.turn_jerk_rad_s2,
+            "explored_per_m": round(self.explored_m2 / self.path_m, 3) if self.path_m > 0 else 0.0,
             "loop": "in-process",
             "trajectory": [[n, e] for _t, n, e in self.trajectory],
         }
@@ -202,7 +205,6 @@ class ClosedLoop:
         self.path_m = 0.0
         self._last_xy: tuple[float, float] | None = None
         self.trajectory: list[tuple[float, float, float]] = []
-        self._coverage_at: tuple[int, float] = (0, 0.0)  # (covered count, mission time first reached)
 
     def _due(self, name: str, rate_hz: float) -> bool:
         if rate_hz <= 0:
@@ -292,9 +294,6 @@ class ClosedLoop:
             x.on_sonar(t, pts[:, :3].astype(np.float64))
         if self._due("truth", cfg.truth_rate_hz):
             x.on_truth(sim.truth())
-            cov = len(x.metrics.truth_covered)
-            if cov > self._coverage_at[0]:
-                self._coverage_at = (cov, x.executor.elapsed_s(t))
         if self._due("targets", self.cfg.maps.publish_hz):
             x.update_targets()
         if self._due("track", 1.0) and x.active():
@@ -362,8 +361,9 @@ class ClosedLoop:
             collisions=x.metrics.collisions(),
             explored_m2=round(x.maps.explored_area_m2(), 1),
             planner_calls=x.planner.stats.calls,
-            path_m=round(self.path_m, 1),
-            coverage_time_s=round(self._coverage_at[1], 1),
+            path_m=round(x.metrics.path_m, 1),
+            coverage_time_s=round(x.metrics.coverage_time_s, 1),
+            turn_jerk_rad_s2=round(x.metrics.turn_jerk(), 4),
             ever_in_view=len(self.sim.covered),
             trajectory=self.trajectory,
             transitions=trans,

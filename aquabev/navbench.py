@@ -114,6 +114,14 @@ def _mean(rows: list[dict[str, Any]], key: str) -> float:
     return sum(vals) / len(vals) if vals else float("nan")
 
 
+def _sd(rows: list[dict[str, Any]], key: str) -> float:
+    vals = [r[key] for r in rows if measured(r) and key in r]
+    if len(vals) < 2:
+        return 0.0
+    m = sum(vals) / len(vals)
+    return (sum((v - m) ** 2 for v in vals) / (len(vals) - 1)) ** 0.5
+
+
 def markdown(rows: list[dict[str, Any]], command: str, time_limit_s: float) -> str:
     lines = [
         "# Closed-loop navigation on our reefs",
@@ -127,34 +135,42 @@ def markdown(rows: list[dict[str, Any]], command: str, time_limit_s: float) -> s
         "",
         "## Mean per front end",
         "",
-        "| front end | runs | coverage % | time s | collisions | planner calls | deviations | explored m² |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| front end | runs | coverage % (± sd over worlds) | coverage time s | mission time s | collisions |"
+        " planner calls | deviations | explored m² | path m | m² per m | mean abs Δω per s |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for f in dict.fromkeys(r["frontend"] for r in rows):
         fr = [r for r in rows if r["frontend"] == f]
         ok = [r for r in fr if measured(r)]
         lines.append(
-            f"| {f} | {len(ok)}/{len(fr)} | {_mean(fr, 'coverage_pct'):.1f} | {_mean(fr, 'time_s'):.0f} |"
+            f"| {f} | {len(ok)}/{len(fr)} | {_mean(fr, 'coverage_pct'):.1f} ± {_sd(fr, 'coverage_pct'):.1f} |"
+            f" {_mean(fr, 'coverage_time_s'):.0f} | {_mean(fr, 'time_s'):.0f} |"
             f" {sum(r.get('collisions', 0) for r in ok)} | {_mean(fr, 'vlm_calls'):.0f} |"
-            f" {_mean(fr, 'deviations'):.1f} | {_mean(fr, 'explored_area_m2'):.1f} |"
+            f" {_mean(fr, 'deviations'):.1f} | {_mean(fr, 'explored_area_m2'):.1f} | {_mean(fr, 'path_m'):.0f} |"
+            f" {_mean(fr, 'explored_per_m'):.2f} | {_mean(fr, 'turn_jerk_rad_s2'):.3f} |"
         )
     lines += [
         "",
         "## Every run",
         "",
-        "| world | front end | state | coverage % | clusters | time s | collisions | planner calls |"
-        " deviations | explored m² | real-time factor |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "Coverage time: when the final coverage was first reached (CORAL's); mission time: the mission's elapsed"
+        " time when it ended (with the way home), or the limit. A row whose state is RETURNING or SURFACING was cut"
+        " on its way home; its exploring had ended.",
+        "",
+        "| world | front end | state | coverage % | clusters | coverage time s | mission time s | collisions |"
+        " planner calls | deviations | explored m² | path m | real-time factor |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         if measured(r):
             lines.append(
                 f"| {r['world']} | {r['frontend']} | {r['state']} | {r['coverage_pct']:.1f} |"
-                f" {r['targets_covered']}/{r['targets_total']} | {r['time_s']:.0f} | {r['collisions']} |"
-                f" {r['vlm_calls']} | {r['deviations']} | {r['explored_area_m2']:.1f} | {r.get('real_time_factor')} |"
+                f" {r['targets_covered']}/{r['targets_total']} | {r.get('coverage_time_s', float('nan')):.0f} |"
+                f" {r['time_s']:.0f} | {r['collisions']} | {r['vlm_calls']} | {r['deviations']} |"
+                f" {r['explored_area_m2']:.1f} | {r.get('path_m', float('nan')):.0f} | {r.get('real_time_factor')} |"
             )
         else:
-            lines.append(f"| {r['world']} | {r['frontend']} | {r['state']} | {r.get('error', '')} | | | | | | | |")
+            lines.append(f"| {r['world']} | {r['frontend']} | {r['state']} | {r.get('error', '')} | | | | | | | | | |")
     return "\n".join(lines) + "\n"
 
 

@@ -77,4 +77,8 @@ def mission_metrics(st: Any) -> dict[str, Any]:
         "vlm_calls": st.vlm_calls,
         "deviations": st.deviations,
         "explored_area_m2": st.explored_area_m2,
+        "coverage_time_s": st.coverage_time_s,
+        "path_m": st.path_m,
+        "turn_jerk_rad_s2": st.turn_jerk_rad_s2,
+        "explored_per_m": st.explored_per_m,
     }

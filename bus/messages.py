@@ -78,6 +78,11 @@ class MissionStatus(Struct):
     deviations: int = 0
     waypoint: tuple[float, float] | None = None
     message: str = ""
+    # CORAL's coverage time: the mission time at which the final coverage was first reached (so far)
+    coverage_time_s: float = 0.0
+    path_m: float = 0.0  # travelled while exploring and returning
+    turn_jerk_rad_s2: float = 0.0  # mean |Δω| per second of the commanded yaw rate: zig-zag
+    explored_per_m: float = 0.0  # m² explored per m travelled
 
 
 class RangeImage(Struct):

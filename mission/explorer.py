@@ -178,6 +178,7 @@ class Explorer:
     def on_pose(self, stamp_ns: int, pose: Pose2D | None, vel_ne: tuple[float, float], now: int) -> None:
         self.poses.add(stamp_ns, pose)
         if pose is not None:
+            self.metrics.on_pose(pose.x, pose.y, self.active())
             self.pose_ns = now
             self.vel_ne = vel_ne
             self._fuse_pending(stamp_ns)
@@ -458,6 +459,7 @@ class Explorer:
                 self._leave_waypoint()
                 self.request_decision("covered", now)
             m = self.metrics
+            m.on_coverage(m.coverage(self.tracker.chain())[1], self.executor.elapsed_s(now))
             if m.truth_seen and m.truth_total and len(m.truth_covered) >= m.truth_total:
                 self.exploration_done = True
         s = self.executor.state
@@ -541,3 +543,4 @@ class Explorer:
             err = (self.depth() - depth) if depth is not None else 0.0
         vz = max(-e.vz_max, min(e.vz_max, e.depth_gain * err))
         self._out.command = Command(now, v, w, vz, pose.yaw)
+        self.metrics.on_command(now, w, self.active())

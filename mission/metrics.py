@@ -8,6 +8,7 @@ Pure.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from bus.messages import SimTruth
@@ -24,12 +25,42 @@ class Metrics:
     truth_collisions: int = 0
     proximity_events: int = 0
     _near: bool = False
+    coverage_time_s: float = 0.0  # mission time at which the current coverage count was first reached
+    path_m: float = 0.0
+    dw_sum: float = 0.0  # sum of |Δω| between consecutive commands
+    command_s: float = 0.0  # time spanned by those commands
+    _last_xy: tuple[float, float] | None = None
+    _last_cmd: tuple[int, float] | None = None
+    _covered_count: int = 0
 
     def reset(self) -> None:
         self.truth_covered.clear()
         self.truth_collisions_at_start = None if not self.truth_seen else self.truth_collisions
         self.proximity_events = 0
         self._near = False
+        self.coverage_time_s = self.path_m = self.dw_sum = self.command_s = 0.0
+        self._last_xy, self._last_cmd, self._covered_count = None, None, 0
+
+    def on_pose(self, x: float, y: float, active: bool) -> None:
+        """Path length: the distance between consecutive poses while the mission is active."""
+        if active and self._last_xy is not None:
+            self.path_m += math.hypot(x - self._last_xy[0], y - self._last_xy[1])
+        self._last_xy = (x, y) if active else None
+
+    def on_command(self, stamp_ns: int, w: float, active: bool) -> None:
+        """Motion quality: how much the commanded yaw rate changes per second (zig-zag shows up here)."""
+        if active and self._last_cmd is not None and stamp_ns > self._last_cmd[0]:
+            self.dw_sum += abs(w - self._last_cmd[1])
+            self.command_s += (stamp_ns - self._last_cmd[0]) / 1e9
+        self._last_cmd = (stamp_ns, w) if active else None
+
+    def on_coverage(self, covered: int, elapsed_s: float) -> None:
+        """CORAL's coverage time: when the final coverage was first reached, i.e. the last increase."""
+        if covered > self._covered_count:
+            self._covered_count, self.coverage_time_s = covered, elapsed_s
+
+    def turn_jerk(self) -> float:
+        return self.dw_sum / self.command_s if self.command_s > 0 else 0.0
 
     def on_truth(self, msg: SimTruth, active: bool) -> None:
         self.truth_seen = True

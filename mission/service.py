@@ -224,6 +224,10 @@ class MissionService(Service):
             deviations=x.verifier.deviations,
             waypoint=(x.waypoint.x, x.waypoint.y) if x.waypoint else None,
             message=tr[-1].reason if tr else "",
+            coverage_time_s=round(x.metrics.coverage_time_s, 2),
+            path_m=round(x.metrics.path_m, 2),
+            turn_jerk_rad_s2=round(x.metrics.turn_jerk(), 4),
+            explored_per_m=round(x.maps.explored_area_m2() / x.metrics.path_m, 3) if x.metrics.path_m > 0 else 0.0,
         )
 
     def publish_status(self) -> None:

@@ -25,8 +25,8 @@ def test_report_only_rewrites_the_table_counting_runs_cut_on_their_way_home(tmp_
     assert r.returncode == 1, r.stderr  # a FAILED run makes the exit status non-zero
     md = (out / "navigation.md").read_text()
     assert "`aquabev bench nav --jobs 2`" in md and "180 s simulated" in md
-    assert "| aquabev-nav | 2/2 | 37.5 |" in md  # the RETURNING run counts: exploring ended at the limit
-    assert "| oracle | 0/1 | nan |" in md and "the launcher exited early" in md
+    assert "| aquabev-nav | 2/2 | 37.5 ± 17.7 |" in md  # the RETURNING run counts: exploring ended at the limit
+    assert "| oracle | 0/1 | nan ± 0.0 |" in md and "the launcher exited early" in md
 
 
 def test_report_only_without_results_is_a_clear_error(tmp_path: Path) -> None:

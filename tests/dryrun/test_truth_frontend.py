@@ -66,4 +66,4 @@ def test_truth_is_a_frontend_of_dry_run_and_bench(tmp_path: Path) -> None:
     r = run_cli("bench", "nav", "--report-only", "--frontends", "truth", "oracle", "--runs", str(runs),
                 "--out", str(out))
     assert r.returncode == 0, r.stderr
-    assert "| truth | 1/1 | 80.0 |" in (out / "navigation.md").read_text()
+    assert "| truth | 1/1 | 80.0 ± 0.0 |" in (out / "navigation.md").read_text()

@@ -79,3 +79,27 @@ def test_the_map_image_shows_obstacles_centroids_and_the_vehicle() -> None:
     assert tuple(img[200 + 80, 200 + 80]) == (0, 170, 0)  # covered one at (-2, 2): down and right
     decoded = cv2.imdecode(np.frombuffer(png(img), np.uint8), cv2.IMREAD_COLOR)
     assert np.array_equal(decoded, img)
+
+
+def test_path_turn_jerk_and_coverage_time() -> None:
+    from mission.metrics import Metrics
+
+    m = Metrics(0.3)
+    for x in (0.0, 1.0, 2.0, 2.0):
+        m.on_pose(x, 0.0, active=True)
+    m.on_pose(50.0, 0.0, active=False)  # not active: not travelled on the mission
+    assert m.path_m == 2.0
+    for k, w in enumerate((0.5, -0.5, 0.5, -0.5, 0.5)):  # a zig-zag at 10 Hz: |Δω| 1.0 every 0.1 s
+        m.on_command(k * 100_000_000, w, active=True)
+    assert abs(m.turn_jerk() - 10.0) < 1e-9
+    smooth = Metrics(0.3)
+    for k in range(5):
+        smooth.on_command(k * 100_000_000, 0.3, active=True)
+    assert smooth.turn_jerk() == 0.0
+    m.on_coverage(1, 10.0)
+    m.on_coverage(1, 20.0)  # no new cluster: the time stays when it was first reached
+    m.on_coverage(3, 30.0)
+    m.on_coverage(3, 90.0)
+    assert m.coverage_time_s == 30.0
+    m.reset()
+    assert m.path_m == 0.0 and m.turn_jerk() == 0.0 and m.coverage_time_s == 0.0
