@@ -8,6 +8,7 @@ stack, and writes the recording, a report folder and the metrics."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import socket
 import sys
@@ -135,6 +136,7 @@ class DryRun:
         self.prof = profile_mod.derive(opts.profile, overrides(opts, base), self.profile_path)
         self.status: messages.MissionStatus | None = None
         self.sim_ns = 0
+        self.position: tuple[float, float, float] | None = None
         self._lock = threading.Lock()
 
     def say(self, text: str) -> None:
@@ -175,10 +177,15 @@ class DryRun:
         try:
             bus.subscribe("mission/status", lambda _t, m, _r: self._set("status", m))
             bus.subscribe("sim/clock", lambda _t, m, _r: self._set("sim_ns", m.stamp_ns))
+            bus.subscribe("nav/pose", lambda _t, m, _r: self._set("position", m.position))
             stackrun.wait_services(bus, self.prof, 120.0, logs)
             self.say("all services alive; starting the exploration")
-            self._start_mission(bus, 60.0)
+            started = self._start_mission(bus, 60.0)
+            home = started.get("home") or [0.0, 0.0]
             t_sim0 = self.sim_ns
+            ex = getattr(self.prof, "mission", None)
+            arming_s = ex.executor.arming_timeout_s if ex is not None else 60.0
+            home_by_ns: int | None = None  # once exploring ends: when the way home must be over
             wall_limit = o.time_limit_s / max(o.speed, 0.25) * 3 + 120
             while time.monotonic() - t_wall0 < wall_limit:
                 if launcher.poll() is not None:
@@ -186,8 +193,11 @@ class DryRun:
                 st = self.status
                 if st is not None and st.state in END_STATES and st.mission_id:
                     break
-                if self.sim_ns and (self.sim_ns - t_sim0) / 1e9 > o.time_limit_s + 60:
-                    self.say("time limit passed without the mission ending; aborting")
+                if st is not None and st.state in ("RETURNING", "SURFACING") and home_by_ns is None:
+                    home_by_ns = self.sim_ns + int(self.home_margin_s(home) * 1e9)
+                limit_ns = t_sim0 + int((o.time_limit_s + arming_s + 30) * 1e9) if home_by_ns is None else home_by_ns
+                if self.sim_ns and self.sim_ns > limit_ns:
+                    self.say("the mission did not end in the time its limit and the way home allow; aborting")
                     bus.query("mission/cmd/abort", {"reason": "dry-run time limit"}, timeout_s=5)
                     break
                 time.sleep(0.5)
@@ -205,6 +215,17 @@ class DryRun:
         result["report"] = str(o.out_dir / "report")
         (o.out_dir / "metrics.json").write_text(json.dumps(result, indent=2))
         return result
+
+    def home_margin_s(self, home: list[float]) -> float:
+        """Simulated time the way home may take once exploring has ended: the distance home at a third of the
+        local planner's top speed (paths bend round structures), plus surfacing, capped by the mission's own
+        RETURNING and SURFACING timeouts (after those the mission ends by itself)."""
+        m = getattr(self.prof, "mission", None)
+        v = m.mddp.v_max if m is not None else 0.5
+        ret, surf = (m.executor.returning_timeout_s, m.executor.surfacing_timeout_s) if m is not None else (180, 60)
+        pos = self.position
+        d = math.hypot(pos[0] - home[0], pos[1] - home[1]) if pos is not None else float("inf")
+        return min(d / (v / 3) + 30.0, ret) + surf + 10.0
 
     def _set(self, what: str, value: Any) -> None:
         with self._lock:
