@@ -172,6 +172,9 @@ class MissionConfig(_S):
     # > 0: hold this height above the seabed instead (the vehicle's downward rangefinder, vehicle/state
     # altitude_m), falling back to depth_m while no altitude is reported. 0: hold depth_m.
     altitude_m: float = 0.0
+    # Synchronous mode ([sim].sync_nodes names "mission"): the control step runs once per perception/bev
+    # (or skipped frame), right after it is fused, decisions run inline, and each frame is answered on sim/sync.
+    sync: bool = False
     maps: MapConfig = msgspec.field(default_factory=MapConfig)
     targets: TargetConfig = msgspec.field(default_factory=TargetConfig)
     planner: PlannerConfig = msgspec.field(default_factory=PlannerConfig)

@@ -56,6 +56,10 @@ class DecisionContext:
     approach_m: float = 0.8  # a target counts as approachable when a reachable cell lies this close to it
     image_png: bytes | None = None  # filled by the caller for backends that look at the map
 
+    def inside(self, x: float, y: float) -> bool:
+        x0, y0, x1, y1 = self.geofence
+        return x0 <= x <= x1 and y0 <= y <= y1
+
     def task_text(self) -> str:
         p = self.pose
         lines = [
@@ -120,8 +124,8 @@ class OfflinePlanner(Planner):
 
     def _propose(self, ctx: DecisionContext) -> Waypoint | None:
         for i, t in enumerate(ctx.chain):
-            if t.covered:
-                continue
+            if t.covered or not ctx.inside(t.x, t.y):
+                continue  # a track outside the search area (a false detection, or beyond it) is not offered
             xy = approach(ctx, t.x, t.y, ctx.approach_m)
             if xy is not None and not _near_any(*xy, ctx.rejected + ctx.visited, 1.0):
                 return Waypoint(*xy, "chain", f"next uncovered target #{i + 1}")

@@ -19,7 +19,7 @@ import numpy as np
 
 from bus import bev_grid
 from bus.clock import Clock
-from bus.messages import MissionStatus, NavState, Setpoint, SimTruth, VehicleState
+from bus.messages import MissionStatus, NavState, Setpoint, SimTruth, SyncAck, VehicleState
 from bus.service import Service
 from bus.session import Bus, BusError
 from mission import convert
@@ -96,7 +96,9 @@ class MissionService(Service):
         super().__init__(SERVICE, bus, clock, config)
         self.cfg: MissionConfig = getattr(self.profile, "mission", None) or MissionConfig()
         c = self.cfg
-        self.x = Explorer(c, log=self.log, count=self.count)
+        # synchronous mode: decisions inline, one control step per camera frame, each frame answered
+        self.x = Explorer(c, log=self.log, count=self.count, inline=c.sync)
+        self._next_targets_ns = 0
         self.state_dir = Path(c.maps.state_dir)
         self._decider = ThreadPoolExecutor(1, thread_name_prefix="mission-decide")
         self._caller = ThreadPoolExecutor(1, thread_name_prefix="mission-vehicle")
@@ -107,7 +109,10 @@ class MissionService(Service):
         self.subscribe("sonar/points", self.on_sonar, latest_only=True)
         self.subscribe("vehicle/state", self.on_vehicle, latest_only=True)
         self.subscribe("sim/truth", self.on_truth, latest_only=True)
-        self.every(1.0 / c.mddp.rate_hz, self.control)
+        if c.sync:
+            self.subscribe("sim/sync", self.on_sync)
+        else:
+            self.every(1.0 / c.mddp.rate_hz, self.control)
         self.every(1.0 / c.maps.publish_hz, self.publish_maps)
         self.every(1.0, self.publish_status)
         self.every(c.maps.save_period_s, self.save)
@@ -134,7 +139,25 @@ class MissionService(Service):
             self.count("bev_bad")
             self.last_error = f"perception/bev: {e}"
             return
-        self.x.on_bev(msg.timestamp.ToNanoseconds(), fields, self.clock.now_ns())
+        stamp = msg.timestamp.ToNanoseconds()
+        self.x.on_bev(stamp, fields, self.clock.now_ns())
+        if self.cfg.sync:
+            self.sync_step(stamp)
+
+    def on_sync(self, msg: SyncAck) -> None:
+        """Synchronous mode: a frame perception skipped still gets its control step (and its answer)."""
+        if msg.node == "perception" and not msg.published:
+            self.sync_step(msg.stamp_ns)
+
+    def sync_step(self, stamp_ns: int) -> None:
+        """One camera frame in synchronous mode, on the frame's own time: targets re-clustered at the publish
+        period, finished vehicle calls collected, the control step, then the answer the simulator waits for."""
+        if stamp_ns >= self._next_targets_ns:
+            self.x.update_targets()
+            self._next_targets_ns = stamp_ns + int(1e9 / self.cfg.maps.publish_hz)
+        self._collect(stamp_ns)
+        self._apply(self.x.step(stamp_ns))
+        self.publish("sim/sync", SyncAck(node=SERVICE, stamp_ns=stamp_ns))
 
     def on_sonar(self, msg: Any) -> None:
         try:
@@ -200,7 +223,8 @@ class MissionService(Service):
     # --- periodic outputs -----------------------------------------------------------------------
     def publish_maps(self) -> None:
         now = self.clock.now_ns()
-        self.x.update_targets()
+        if not self.cfg.sync:  # synchronous, the tracker runs on frame time (sync_step), not on this timer
+            self.x.update_targets()
         m = self.x.maps
         for name, layer in (("structure", m.structure), ("target", m.target), ("explored", m.explored)):
             self.publish(f"map/{name}", convert.map_grid(layer, m.spec, name, now))

@@ -38,6 +38,7 @@ def chain_trend(ctx: DecisionContext) -> float | None:
             t
             for t in ctx.chain
             if not t.covered
+            and ctx.inside(t.x, t.y)
             and not any(math.hypot(t.x - a, t.y - b) < 1.0 for a, b in done)
             and approach(ctx, t.x, t.y, ctx.approach_m) is not None
         ),

@@ -171,3 +171,17 @@ def test_altitude_hold_drives_to_the_altitude_and_falls_back_to_depth_without_on
     r.altitude = None  # the rangefinder lost the seabed: hold depth_m (at depth already: no vertical speed)
     out = r.step()
     assert out.command is not None and out.command.vz == 0.0
+
+
+def test_a_track_outside_the_search_area_is_not_offered() -> None:
+    spec = GridSpec.from_extent(-10, 10, -10, 10, 0.1)
+    free = clearance(np.zeros(spec.shape, bool), spec.cell) > 0.35
+    start = spec.cell_of(0.0, 0.0)
+    assert start is not None
+    explored = np.ones(spec.shape, bool)
+    area = (-2.0, -8.0, 8.0, 8.0)  # the world's extent: nothing south of -2 m
+    behind = Track(1, -5.8, -2.2)  # a false detection behind the start, outside the area
+    ctx = DecisionContext(Pose2D(0, 0, 0), "test", [behind, Track(2, 4.0, 1.0)], spec, free,
+                          reachable(free, start), explored, area)
+    wp = OfflinePlanner(PlannerConfig()).propose(ctx)
+    assert wp is not None and (wp.x, wp.y) == (4.0, 1.0)  # straight to the one inside, no wasted rejection
