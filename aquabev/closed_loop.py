@@ -50,7 +50,7 @@ class LoopResult:
     planner_calls: int
     path_m: float
     coverage_time_s: float  # when the final coverage was first reached (mission time)
-    ever_in_view: int  # clusters the simulator's rule ever saw (= covered: the rule is "seen")
+    ever_in_view: int  # clusters the camera ever saw some of the bed of (covered: half of it; sim_shim/coverage.py)
     trajectory: list[tuple[float, float, float]] = field(default_factory=list)  # (t, n, e) at 1 Hz
     transitions: list[str] = field(default_factory=list)
     log: list[str] = field(default_factory=list)
@@ -364,7 +364,7 @@ class ClosedLoop:
             path_m=round(x.metrics.path_m, 1),
             coverage_time_s=round(x.metrics.coverage_time_s, 1),
             turn_jerk_rad_s2=round(x.metrics.turn_jerk(), 4),
-            ever_in_view=len(self.sim.covered),
+            ever_in_view=len(self.sim.ever_in_view),
             trajectory=self.trajectory,
             transitions=trans,
             log=self.log,

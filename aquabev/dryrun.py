@@ -35,11 +35,13 @@ class DryRunOptions:
     world: str = "L-1"
     frontend: str = "aquabev-nav"
     time_limit_s: float = 180.0
-    speed: float = 1.0
+    speed: float = 0.0  # synchronous, a cap only matters to a person watching it live
     out_dir: Path = Path("runs/dry-run")
     profile: str = "sim"
     quiet: bool = False
     isolated: bool = False  # free loopback ports for every socket, so several runs (or tests) share a machine
+    sync: bool = True  # the simulator waits for perception and mission at every camera frame
+    extra: dict[str, Any] | None = None  # profile overrides merged last (tests: e.g. a slowed perception)
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -82,15 +84,19 @@ def overrides(opts: DryRunOptions, base: profile_mod.Profile) -> dict[str, Any]:
             over,
             {"sim": {"world": opts.world, "speed": opts.speed, "truth_images": truth_images, "truth_bev": truth_bev}},
         )
+        if opts.sync:  # who the simulator waits for at each camera frame (the truth BEV is its own)
+            nodes = ["mission"] if truth_bev else ["perception", "mission"]
+            over = profile_mod.merge(over, {"sim": {"sync_nodes": nodes}})
     if base.perception is not None and not truth_bev:  # type: ignore[attr-defined]
-        over["perception"] = {"frontend": opts.frontend}
+        over["perception"] = {"frontend": opts.frontend, "sync": opts.sync}
     if base.mission is not None:  # type: ignore[attr-defined]
         # a fresh state folder: a dry run never resumes another run's maps
         over["mission"] = {
             "time_limit_s": opts.time_limit_s,
+            "sync": opts.sync,
             "maps": {"state_dir": str((opts.out_dir / "mission").resolve())},
         }
-    return over
+    return profile_mod.merge(over, opts.extra) if opts.extra else over
 
 
 def compact(rec: Path) -> int:

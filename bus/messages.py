@@ -111,6 +111,15 @@ class ServiceHealth(Struct):
     counters: dict[str, int] = {}
 
 
+class SyncAck(Struct):
+    """A synchronous consumer's answer to one camera frame (sim/sync): `node` has done all it does with the
+    frame stamped `stamp_ns`. `published`: perception published a perception/bev for it (False: skipped)."""
+
+    node: str
+    stamp_ns: int
+    published: bool = True
+
+
 class SimClock(Struct):
     stamp_ns: int  # simulated (or replayed) time
     wall_ns: int  # publisher's wall clock when it was sent
@@ -123,6 +132,7 @@ class TargetTruth(Struct):
     position: tuple[float, float]
     radius_m: float
     covered: bool = False
+    seen_share: float = 0.0  # share of the cluster's top area the camera has seen (sim_shim/coverage.py)
 
 
 class SimTruth(Struct):
@@ -169,6 +179,7 @@ STRUCTS: dict[str, type[Struct]] = {
         RangeImage,
         ServiceHealth,
         SimClock,
+        SyncAck,
         SimTruth,
         LauncherState,
         Latency,

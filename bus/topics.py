@@ -68,6 +68,8 @@ CATALOG: dict[str, Topic] = {
         Topic("mission/plan", "foxglove.SceneUpdate", None, _P.DATA, _C.BLOCK),
         Topic("cmd/setpoint", "aquabev.Setpoint", 10.0, _P.REAL_TIME, _C.BLOCK),
         Topic("sim/clock", "aquabev.SimClock", None, _P.REAL_TIME, _C.BLOCK),
+        Topic("sim/sync", "aquabev.SyncAck", None, _P.REAL_TIME, _C.BLOCK,
+              description="synchronous mode: each consumer's answer to each camera frame"),
         Topic("sim/truth", "aquabev.SimTruth", None, _P.DATA, _C.BLOCK),
         # Ground-truth images of each camera frame (same stamp as camera/image), for the depth-based
         # front ends of the paper's closed-loop protocol: true depth (oracle) and segmentation (targets).

@@ -90,6 +90,7 @@ class PlannerConfig(_S):
     gain_radius_m: float = 3.0  # a frontier's information gain: unexplored cells within this radius
     min_gain_fraction: float = 0.1  # less unexplored than this share of that disc: a pocket, not a frontier
     frontier_cost_offset_m: float = 3.0  # added to a frontier's path length in its score (gain per metre)
+    path_margin_m: float = 0.15  # grid paths and waypoints keep this much more than the hull radius from obstacles
     approach_m: float = 0.8  # a centroid in blocked space is approached at the nearest reachable cell this close
     image_px: int = 512  # longest side of the rendered map image
 

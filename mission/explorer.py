@@ -291,6 +291,13 @@ class Explorer:
         clr = clearance(self.maps.obstacles(), self.maps.spec.cell)
         return clr, clr > self.cfg.mddp.hull_radius_m
 
+    def plan_space(self) -> np.ndarray:
+        """Cells for the grid planner and the decisions: the hull radius plus `planner.path_margin_m`, as a
+        costmap's inflation, so the paths MDDP is asked to follow leave it room (a path through a gap exactly
+        one hull wide is one no sampled arc can follow)."""
+        clr, _free = self.free_space()
+        return clr > self.cfg.mddp.hull_radius_m + self.cfg.planner.path_margin_m
+
     def _leave_waypoint(self) -> None:
         """Done with the current waypoint (reached, its target seen, or given up on): not offered again."""
         if self.waypoint is not None:
@@ -335,7 +342,7 @@ class Explorer:
         if self.deciding or latest is None:
             return
         pose = latest[1]
-        _clr, free = self.free_space()
+        free = self.plan_space()
         start = self.maps.spec.cell_of(pose.x, pose.y)
         reach = reachable(free | disc(free.shape, start, 3), start) if start else np.zeros_like(free)
         ctx = DecisionContext(
@@ -476,7 +483,7 @@ class Explorer:
         latest = self.poses.latest()
         self.waypoint, self.progress, self.path = None, None, None
         if latest is not None:
-            _clr, free = self.free_space()
+            free = self.plan_space()
             p = latest[1]
             start = self.maps.spec.cell_of(p.x, p.y)
             self.path = plan_path(free | disc(free.shape, start, 3), self.maps.spec, (p.x, p.y), self.home)
@@ -509,6 +516,8 @@ class Explorer:
             if not returning:
                 self._leave_waypoint()
                 self.request_decision("stuck", now)
+            else:  # no progress home: plan the way home afresh on today's map
+                self.head_home()
         clr, _free = self.free_space()
         fwd = math.cos(pose.yaw) * self.vel_ne[0] + math.sin(pose.yaw) * self.vel_ne[1]
         res = self.mddp.plan(

@@ -99,7 +99,7 @@ class Mddp:
         escaping = here <= c.hull_radius_m
         # Already closer to an obstacle than the hull allows (a drift, or an obstacle mapped late): only
         # rollouts that get no closer on the way may be taken (turning away, moving off), never one into it.
-        ok = (min_clr >= here - ESCAPE_SLACK_M) & (min_clr > 0) if escaping else min_clr > c.hull_radius_m
+        ok = min_clr >= here - ESCAPE_SLACK_M if escaping else min_clr > c.hull_radius_m
         if not ok.any():
             return MddpResult(False, sampled=vc.size, reason="no admissible rollout: every rollout collides")
         idx = np.nonzero(ok)[0]

@@ -1,6 +1,7 @@
 """CORAL's mission metrics. Coverage: from `sim/truth` when the simulator publishes it (a true target is
-covered once the simulator flags it, by its one rule: the cluster's centre was in the camera's view,
-unoccluded, within the BEV's range; coverage never goes back), else from the tracked chain.
+covered once the simulator flags it, by its one rule: half of the cluster's bed top area has been seen in
+unoccluded camera pixels within the BEV's footprint, accumulated over frames (sim_shim/coverage.py); coverage
+never goes back), else from the tracked chain.
 Collisions: from `sim/truth` (counted since the mission
 started), else sonar proximity events (rising edges of "a return closer than sonar_collision_m").
 Pure.

@@ -48,6 +48,10 @@ class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True)
     model_retry_s: float = 5.0  # a missing or invalid model is retried this often; frames are skipped meanwhile
     sync_window_s: float = 0.5  # depth/oracle: a frame whose partners lag more than this (stamps) is skipped
     sync_max_pending: int = 8  # depth/oracle: stamps held while waiting for their partners
+    # Synchronous mode ([sim].sync_nodes names "perception"): every camera frame is processed (none dropped
+    # for a newer one), and each is answered on sim/sync once its perception/bev is out or it was skipped.
+    sync: bool = False
+    inject_delay_s: float = 0.0  # tests only: sleep this long per frame (a slow machine, for the sync tests)
     camera: CameraConfig = msgspec.field(default_factory=CameraConfig)
 
     def __post_init__(self) -> None:

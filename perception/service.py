@@ -60,11 +60,12 @@ class PerceptionService(Service):
             window = int(self.cfg.sync_window_s * 1e9)
             self.matcher = StampMatcher(streams, window, self.cfg.sync_max_pending)
             for s in streams:
-                self.subscribe(STREAM_TOPICS[s], functools.partial(self.on_stream, s), latest_only=True)
+                self.subscribe(STREAM_TOPICS[s], functools.partial(self.on_stream, s), latest_only=not self.cfg.sync)
             self.subscribe("camera/calibration", self._on_calibration)
             self.subscribe("nav/pose", self._on_pose, latest_only=True)
         else:
-            self.subscribe("camera/image", self.on_image, latest_only=True)
+            # free-running, only the newest frame matters; synchronous, every frame is answered
+            self.subscribe("camera/image", self.on_image, latest_only=not self.cfg.sync)
 
     def _on_calibration(self, msg: Any) -> None:
         self.calibration = msg
@@ -127,15 +128,24 @@ class PerceptionService(Service):
 
     def on_frame(self, msgs: dict[str, Any]) -> None:
         msg = next(iter(msgs.values()))
+        if self.cfg.inject_delay_s > 0:
+            time.sleep(self.cfg.inject_delay_s)
+        published = self.process(msgs)
+        if self.cfg.sync:  # the simulator waits for this before it renders the next frame
+            self.publish("sim/sync", messages.SyncAck(node=NAME, stamp_ns=stamp_of(msg), published=published))
+
+    def process(self, msgs: dict[str, Any]) -> bool:
+        """One frame → perception/bev; False when the frame was skipped (counted, logged once per kind)."""
+        msg = next(iter(msgs.values()))
         if self.core is None:
             self.count("skipped_no_model")
-            return
+            return False
         t0 = time.perf_counter()
         try:
             if isinstance(self.core, DepthBevCore):
                 if self.calibration is None:
                     self.count("skipped_no_calibration")
-                    return
+                    return False
                 grid = self.core.process(msgs, self.calibration, self.orientation)
             else:
                 grid = self.core.process(msgs["image"])
@@ -144,11 +154,12 @@ class PerceptionService(Service):
             if e.reason not in self._warned:  # one line per kind of fault; the counters carry the rest
                 self._warned.add(e.reason)
                 self.log("warning", f"skipping frame at {stamp_of(msg)}: {e}")
-            return
+            return False
         self.publish("perception/bev", grid)
         ms = (time.perf_counter() - t0) * 1e3
         self.publish("perception/latency", messages.Latency(stamp_ns=stamp_of(msg), service=NAME, latency_ms=ms))
         self.count("frames")
+        return True
 
 
 def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None, argv: list[str] | None = None) -> int:

@@ -47,6 +47,11 @@ class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     # camera/image's stamp, from the world geometry (the dataset's geometry labels of that view: perfect
     # structure, target and observability). Then no perception process may publish perception/bev.
     truth_bev: bool = False
+    # Synchronous mode: after each camera frame the simulator waits until every node named here has answered
+    # it on sim/sync (perception: its perception/bev is out; mission: it fused the frame and ran its control
+    # step), so no consumer ever misses a frame, whatever the machine's speed. Empty: free-running.
+    sync_nodes: list[str] = msgspec.field(default_factory=list)
+    sync_timeout_s: float = 30.0  # wall seconds to wait for an answer before going on without it (counted)
 
     def __post_init__(self) -> None:
         for name in ("camera_rate_hz", "physics_dt_s", "truth_rate_hz", "clock_rate_hz"):

@@ -81,6 +81,12 @@ class SimService(Service):
         # the truth front end's labeler (its surface samples are made once per world, here)
         self.labeler = ViewLabeler(self.sim.world, self.sim.model) if self.cfg.truth_bev else None
         self.tick_s = 1.0 / self.cfg.clock_rate_hz
+        # synchronous mode: the camera frame being waited for and who has not answered it yet
+        self._await_stamp = 0
+        self._awaiting: set[str] = set()
+        self._await_since = 0.0
+        if self.cfg.sync_nodes:
+            self.subscribe("sim/sync", self.on_sync)
         self._next: dict[str, int] = {}
         self._wall0 = 0
         self._sim0 = 0
@@ -127,6 +133,9 @@ class SimService(Service):
                 self.publish_truth_bev(t)
             self.sim.update_coverage()
             self.frames += 1
+            if self.cfg.sync_nodes:  # nothing more happens until every synchronous consumer has answered
+                self._await_stamp, self._awaiting = t, set(self.cfg.sync_nodes)
+                self._await_since = time.monotonic()
         if self._due("sonar", self.cfg.sonar_rate_hz):
             self.sim.cast_sonar()
         if self.sonar_emulator is not None:
@@ -149,7 +158,19 @@ class SimService(Service):
         self.publish("perception/latency", messages.Latency(stamp_ns=t, service=self.name, latency_ms=ms))
         self.count("truth_bev_frames")
 
+    def on_sync(self, msg: messages.SyncAck) -> None:
+        if msg.stamp_ns == self._await_stamp:
+            self._awaiting.discard(msg.node)
+
     def spin_once(self, timeout_s: float = 0.05) -> None:
+        if self._awaiting:
+            super().spin_once(0.002)  # the answers come in through the inbox
+            if self._awaiting and time.monotonic() - self._await_since > self.cfg.sync_timeout_s:
+                self.count("sync_timeouts")
+                self.log("warning", f"no answer to the frame at {self._await_stamp} from {sorted(self._awaiting)} in"
+                                    f" {self.cfg.sync_timeout_s:g} s: going on without it")
+                self._awaiting = set()
+            return
         super().spin_once(0.0)
         self._call(self.tick)
 

@@ -7,7 +7,6 @@ whoever flies it: the embedded ArduSub emulator, a test, or a trajectory.
 
 from __future__ import annotations
 
-import math
 import threading
 
 import numpy as np
@@ -16,6 +15,7 @@ from bus import frames, messages
 from sim_shim import camera as cam_mod
 from sim_shim import sonar_rays, truth
 from sim_shim.config import SimConfig
+from sim_shim.coverage import CoverageTracker
 from sim_shim.mj import mujoco
 from sim_shim.vehicle_mujoco import MuJoCoVehicle, mj_to_ned
 from sim_shim.worlds import World, make_world
@@ -44,7 +44,11 @@ class Simulator:
         self.collisions = 0
         self.in_contact = False
         self._last_contact_ns: int | None = None
-        self.covered: set[int] = set()
+        # coverage that means seen (sim_shim/coverage.py): the tracker's containers, updated in place
+        self.coverage = CoverageTracker(self.world, self.model)
+        self.covered: set[int] = self.coverage.covered  # ids with seen share >= COVERED_SHARE
+        self.coverage_share: dict[int, float] = self.coverage.share  # id → seen share of its top area
+        self.ever_in_view: set[int] = self.coverage.ever_in_view  # ids with any top sample seen
         self.rng = np.random.default_rng(config.seed)
         self.water = cam_mod.WATER_TYPES[config.water_type].at_visibility(config.visibility_m)
         self.camera = (cam_mod.Camera(self.model, "rov_cam", config.camera_width, config.camera_height)
@@ -125,29 +129,19 @@ class Simulator:
         self.sonar.update(img)
         return img
 
-    def update_coverage(self, max_range_m: float = 6.4) -> None:
-        """A target cluster counts as covered once its centre was in the camera's view, within range, unoccluded."""
-        pos, r = self.camera_pose()
+    def update_coverage(self) -> None:
+        """One camera frame of coverage (sim_shim/coverage.py): accumulate the top-area samples of each target
+        cluster this frame sees (in the image, in the BEV's 6.4 × 6.4 m footprint, first ray hit on the cluster
+        itself); a cluster is covered once COVERED_SHARE (0.5) of its top area has been seen."""
         fx, fy, _, _ = self.config.intrinsics()
-        w, h = self.config.camera_width, self.config.camera_height
-        for t in self.world.targets:
-            if t.id in self.covered:
-                continue
-            p = np.array([t.position[0], t.position[1], t.parts[0].top_depth()])
-            rel = p - pos
-            o = r.T @ rel
-            if o[2] <= 0.1 or math.hypot(rel[0], rel[1]) > max_range_m:
-                continue
-            u, v = o[0] / o[2] * fx + w / 2, o[1] / o[2] * fy + h / 2
-            if not (0 <= u < w and 0 <= v < h):
-                continue
-            dist = float(np.linalg.norm(rel))
-            gid = np.zeros(1, np.int32)
-            with self.lock:
-                hit = mujoco.mj_ray(self.model, self.data, pos * [1, -1, -1], (rel / dist) * [1, -1, -1], None, 1,
-                                    self.vehicle.body, gid)
-            if hit < 0 or hit >= dist - 0.05:
-                self.covered.add(t.id)
+        with self.lock:
+            pos, r = self.camera_pose()
+            self.coverage.update(self.data, pos, r, fx, fy, self.config.camera_width, self.config.camera_height,
+                                 self.vehicle.body)
+
+    def reset_coverage(self) -> None:
+        """Forget what the camera has seen (covered, coverage_share and ever_in_view are cleared in place)."""
+        self.coverage.reset()
 
     def altitude(self) -> float:
         """Height of the vehicle above the seabed directly below it (a downward rangefinder's reading)."""
@@ -158,7 +152,8 @@ class Simulator:
     def truth(self) -> messages.SimTruth:
         with self.lock:
             st = self.vehicle.state()
-        return truth.sim_truth(self.t_ns, self.world, st, self.collisions, self.in_contact, self.covered)
+        return truth.sim_truth(self.t_ns, self.world, st, self.collisions, self.in_contact, self.covered,
+                               self.coverage_share)
 
     def set_pose(self, position_ned: tuple[float, float, float], yaw: float) -> None:
         """Place the vehicle (datasets, tests): at rest, kinematics updated."""

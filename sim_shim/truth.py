@@ -375,13 +375,15 @@ def _floats(v) -> tuple:  # type: ignore[no-untyped-def]
 
 
 def sim_truth(stamp_ns: int, world: World, state, collisions: int, in_contact: bool,  # type: ignore[no-untyped-def]
-              covered: set[int]) -> messages.SimTruth:
+              covered: set[int], shares: dict[int, float] | None = None) -> messages.SimTruth:
+    """The truth message; covered and shares (seen share of each cluster's top area) from sim_shim/coverage.py."""
+    shares = shares or {}
     return messages.SimTruth(
         stamp_ns=stamp_ns, world_id=world.id, position=_floats(state.position_ned),
         orientation=_floats(state.orientation), velocity=_floats(state.velocity_ned), collisions=collisions,
         in_contact=in_contact,
         targets=[messages.TargetTruth(id=t.id, position=_floats(t.position), radius_m=float(t.radius_m),
-                                      covered=t.id in covered)
+                                      covered=t.id in covered, seen_share=round(float(shares.get(t.id, 0.0)), 4))
                  for t in world.targets],
     )
 

@@ -31,6 +31,7 @@ class PoseEkf:
         self.kf = KalmanFilter(dim_x=7, dim_z=1)
         self._gates = {k: float(chi2.ppf(cfg.gate_probability, k)) for k in (1, 2, 3)}
         self.accepted: dict[str, int] = {}
+        self.yaw_rate = 0.0  # rad/s, from the last attitude: the yaw's process input
         self.rejected: dict[str, int] = {}
         self._recent: dict[str, deque[bool]] = {}  # per input: rejected? for its last 2N measurements
         self.roll = 0.0
@@ -67,7 +68,9 @@ class PoseEkf:
             Q[v, v] = q * dt**2
         Q[YAW, YAW] = (self.cfg.yaw_rate_noise_rad_s * dt) ** 2
         self.kf.predict(F=F, Q=Q)
-        self.kf.x[YAW, 0] = wrap_angle(float(self.kf.x[YAW, 0]))
+        # the gyro's yaw rate (ATTITUDE.yawspeed) drives the yaw between attitude fixes: without it a turning
+        # vehicle's yaw innovations (0.06 rad in 0.1 s at 0.6 rad/s) fail the gate and the yaw lags behind
+        self.kf.x[YAW, 0] = wrap_angle(float(self.kf.x[YAW, 0]) + self.yaw_rate * dt)
         self.t_ns = t_ns
 
     # --- updates --------------------------------------------------------------------------------------
@@ -112,9 +115,7 @@ class PoseEkf:
     def _reinit(self, name: str) -> None:
         self._recent.pop(name, None)
         self.resets += 1
-        rows = {"depth": [D, VD], "yaw": [YAW], "position": [N, E], "dvl": [VN, VE, VD]}.get(
-            name, list(range(7))
-        )
+        rows = {"depth": [D, VD], "yaw": [YAW], "position": [N, E], "dvl": [VN, VE, VD]}.get(name, list(range(7)))
         for r in rows:
             self.kf.P[r, :] = 0.0
             self.kf.P[:, r] = 0.0
@@ -135,17 +136,19 @@ class PoseEkf:
         first = not self.have_depth
         if first:
             self.kf.x[D, 0] = depth_m
-        ok = self._update(
-            "depth", np.array([[depth_m]]), H, np.array([[self.cfg.depth_std_m**2]]), gate=not first
-        )
+        ok = self._update("depth", np.array([[depth_m]]), H, np.array([[self.cfg.depth_std_m**2]]), gate=not first)
         if ok:
             self.have_depth, self.last_depth_ns = True, t_ns
         return ok
 
-    def update_attitude(self, t_ns: int, roll: float, pitch: float, yaw: float) -> bool:
+    def update_attitude(self, t_ns: int, roll: float, pitch: float, yaw: float, yaw_rate: float | None = None) -> bool:
+        """Roll, pitch and yaw from the autopilot's attitude; its yaw rate (when given, and finite) becomes the
+        rate the yaw is predicted with until the next attitude."""
         if not all(math.isfinite(v) for v in (roll, pitch, yaw)):
             return False
         self.predict(t_ns)
+        if yaw_rate is not None and math.isfinite(yaw_rate):
+            self.yaw_rate = float(yaw_rate)
         self.roll, self.pitch = roll, pitch
         H = np.zeros((1, 7))
         H[0, YAW] = 1.0
@@ -183,9 +186,7 @@ class PoseEkf:
         first = not self.have_xy
         if first:
             self.kf.x[N, 0], self.kf.x[E, 0] = n, e
-        ok = self._update(
-            "position", np.array([[n], [e]]), H, np.eye(2) * self.cfg.position_std_m**2, gate=not first
-        )
+        ok = self._update("position", np.array([[n], [e]]), H, np.eye(2) * self.cfg.position_std_m**2, gate=not first)
         if ok:
             self.have_xy = True
         return ok

@@ -24,7 +24,7 @@ from vehicle.dvl import DvlClient
 from vehicle.ekf import PoseEkf
 from vehicle.link import CommandError, Link, LinkEvent
 from vehicle.safety import ACTIVE, SafetyCore
-from vehicle.telemetry import TelemetryDecoder
+from vehicle.telemetry import BootClock, TelemetryDecoder
 
 REPLY_BUDGET_S = 4.5  # the service base answers "busy" after 5 s
 RECONCILE_PERIOD_S = 1.0
@@ -38,6 +38,7 @@ class VehicleService(Service):
         self.vcfg: VehicleConfig = self.profile.vehicle or VehicleConfig()
         v = self.vcfg
         self.decoder = TelemetryDecoder(v.target_system, v.target_component, v.surface_pressure_pa, v.baro_spec_grav)
+        self.boot = BootClock()
         self.ekf = PoseEkf(v.ekf)
         self.safety = SafetyCore(v.safety)
         if link is None:
@@ -111,12 +112,16 @@ class VehicleService(Service):
             else:
                 self.log("info", f"vehicle {ev}")
         d = self.decoder
+        # the EKF gets the autopilot's own measurement time where the message carries it
+        boot_ms = getattr(msg, "time_boot_ms", None)
+        ours = (msg.get_srcSystem(), msg.get_srcComponent()) == d.target
+        tm = self.boot.stamp(t, int(boot_ms)) if ours and isinstance(boot_ms, int) else t
         if typ in ("ATTITUDE", "ATTITUDE_QUATERNION") and d.attitude is not None and d.attitude.stamp_ns == t:
-            self.ekf.update_attitude(t, d.attitude.roll, d.attitude.pitch, d.attitude.yaw)
+            self.ekf.update_attitude(tm, d.attitude.roll, d.attitude.pitch, d.attitude.yaw, d.attitude.yaw_rate)
         elif typ in ("SCALED_PRESSURE2", "VFR_HUD") and d.depth_m is not None and d.depth_stamp_ns == t:
-            self.ekf.update_depth(t, d.depth_m)
+            self.ekf.update_depth(tm, d.depth_m)
         elif typ == "LOCAL_POSITION_NED" and d.local is not None and d.position_ok:
-            self.ekf.update_position(t, d.local.position[0], d.local.position[1])
+            self.ekf.update_position(tm, d.local.position[0], d.local.position[1])
 
     def _on_setpoint(self, sp: Setpoint) -> None:
         if not self.safety.on_setpoint(sp, self.clock.now_ns()):

@@ -49,6 +49,27 @@ class LocalPosition:
     velocity: tuple[float, float, float]
 
 
+class BootClock:
+    """The autopilot's boot time (`time_boot_ms`) on this process's clock, so that a measurement is stamped
+    when it was taken, not when a burst of datagrams was read. The offset is the smallest receive-minus-boot
+    time seen (the least-delayed message); a boot time that goes back (a reboot) starts it afresh."""
+
+    def __init__(self) -> None:
+        self.offset_ns: int | None = None
+        self._last_ms: int | None = None
+
+    def stamp(self, recv_ns: int, boot_ms: int) -> int:
+        if recv_ns <= 0:
+            return recv_ns  # a followed clock before its first tick: nothing to map onto yet
+        if self._last_ms is not None and boot_ms < self._last_ms - 1000:
+            self.offset_ns = None
+        self._last_ms = boot_ms
+        off = recv_ns - boot_ms * 1_000_000
+        if self.offset_ns is None or off < self.offset_ns:
+            self.offset_ns = off
+        return boot_ms * 1_000_000 + self.offset_ns
+
+
 class TelemetryDecoder:
     def __init__(
         self,
@@ -202,9 +223,7 @@ class TelemetryDecoder:
 
     def state(self, now_ns: int, link_up: bool) -> VehicleState:
         att = self.attitude
-        fs = sorted(
-            self.failsafes | ({"critical"} if self.system_status == 5 and not self.failsafes else set())
-        )
+        fs = sorted(self.failsafes | ({"critical"} if self.system_status == 5 and not self.failsafes else set()))
         return VehicleState(
             stamp_ns=now_ns,
             armed=self.armed,

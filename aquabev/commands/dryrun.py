@@ -22,7 +22,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--frontend", default="aquabev-nav", choices=FRONTENDS, help="what produces the BEV fields")
     p.add_argument("--time-limit", type=float, default=240.0, metavar="S", help="mission time limit, simulated s")
     p.add_argument(
-        "--speed", type=float, default=1.0, help="simulation speed cap (1 = real time, 0 = as fast as it can)"
+        "--speed",
+        type=float,
+        default=0.0,
+        help="simulation speed cap (default 0: as fast as the stack answers; 1 = real time, for watching it live)",
+    )
+    p.add_argument(
+        "--no-sync",
+        dest="sync",
+        action="store_false",
+        help="free-running: the simulator does not wait for perception and mission (frames may be dropped)",
     )
     p.add_argument("--out", default=None, metavar="DIR", help="run folder (default runs/dry-run-WORLD-FRONTEND)")
     p.add_argument("--profile", default="sim", help="base profile (default sim)")
@@ -48,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
         profile=args.profile,
         quiet=args.json,
         isolated=args.isolated,
+        sync=args.sync,
     )
     res = DryRun(opts).run()
     if args.json:

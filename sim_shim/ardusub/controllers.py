@@ -1,7 +1,11 @@
 """The emulator's mode controllers: pilot sticks, depth hold, position hold, GUIDED targets, SURFACE.
 
 Each produces the normalised 6-axis command (forward, lateral, vertical down+, roll, pitch, yaw) that
-ArduSub's motor mixer takes. Gains are plain P(+velocity feedback) loops, good enough to move a model.
+ArduSub's motor mixer takes. Gains are plain P(+velocity feedback) loops, good enough to move a model. The
+automatic yaw (GUIDED's yaw rate or yaw target, position hold's heading) is closed on the measured body yaw
+rate with a PI loop, as ArduSub's attitude controller closes it on the gyro: the command-to-rate relation of a
+real hull is neither linear nor known (the MuJoCo BlueROV2 Heavy turns at 1.4 rad/s on a 10 % yaw command),
+and an open-loop command made a 0.5 rad/s request spin the vehicle at 3 rad/s.
 """
 
 from __future__ import annotations
@@ -19,8 +23,9 @@ if TYPE_CHECKING:
 
 GUIDED_VEL_TIMEOUT_S = 3.0  # GUIDED_VEL_TIMEOUT_MS in mode_guided.cpp
 FULL_SPEED = (1.0, 0.8, 0.8)  # m/s at command 1.0 (forward, lateral, vertical), as assumed by the gains
-FULL_YAW_RATE = 1.0
 KP_POS, KP_VEL, KP_YAW = 0.8, 0.5, 1.5
+MAX_AUTO_YAW_RATE = 0.6  # rad/s, the heading controller's rate limit
+KP_RATE, KI_RATE = 0.05, 0.4  # the yaw-rate loop: command per rad/s of error, and per rad of error
 
 
 @dataclass
@@ -42,6 +47,16 @@ class Controller:
         self.hold_pos: tuple[float, float, float] | None = None
         self.hold_depth: float | None = None
         self.hold_yaw: float | None = None
+        self._rate_i = 0.0  # the yaw-rate loop's integrator (a yaw command)
+        self._rate_t: float | None = None
+
+    def yaw_rate_command(self, target: float, measured: float, t: float) -> float:
+        """The PI yaw-rate loop: the yaw command that holds `target` rad/s given the measured rate."""
+        dt = 0.0 if self._rate_t is None else max(0.0, min(t - self._rate_t, 0.2))
+        self._rate_t = t
+        err = target - measured
+        self._rate_i = max(-1.0, min(1.0, self._rate_i + KI_RATE * err * dt))
+        return _clip(KP_RATE * err + self._rate_i)
 
     def on_mode(self, emu: ArduSubEmulator, mode: int) -> None:
         st = emu.model.state()
@@ -78,7 +93,7 @@ class Controller:
             return self._track(
                 st.position_ned,
                 st.velocity_ned,
-                yaw,
+                (yaw, st.body_rates[2], t),
                 g.position,
                 g.velocity,
                 g.yaw,
@@ -92,7 +107,7 @@ class Controller:
             return self._track(
                 st.position_ned,
                 st.velocity_ned,
-                yaw,
+                (yaw, st.body_rates[2], t),
                 self.hold_pos,
                 None,
                 self.hold_yaw,
@@ -112,7 +127,7 @@ class Controller:
         self,
         pos: tuple[float, float, float],
         vel: tuple[float, float, float],
-        yaw: float,
+        attitude: tuple[float, float, float],  # yaw, measured yaw rate, time (s)
         p_t: tuple[float, float, float] | None,
         v_t: tuple[float, float, float] | None,
         yaw_t: float | None,
@@ -131,14 +146,16 @@ class Controller:
         vn += KP_VEL * (vn - vel[0])
         ve += KP_VEL * (ve - vel[1])
         vd = vd + KP_VEL * (vd - vel[2])
+        yaw, rate, t = attitude
         c, s = math.cos(yaw), math.sin(yaw)
         fwd, lat = c * vn + s * ve, -s * vn + c * ve
         if abs(pilot_yaw) > 0.02:  # pilot yaw overrides the auto yaw (mode_guided.cpp)
-            r = pilot_yaw
+            r, self._rate_i = pilot_yaw, 0.0
         elif yaw_rate_t is not None:
-            r = yaw_rate_t / FULL_YAW_RATE
+            r = self.yaw_rate_command(yaw_rate_t, rate, t)
         elif yaw_t is not None:
-            r = KP_YAW * wrap_angle(yaw_t - yaw)
+            want = max(-MAX_AUTO_YAW_RATE, min(MAX_AUTO_YAW_RATE, KP_YAW * wrap_angle(yaw_t - yaw)))
+            r = self.yaw_rate_command(want, rate, t)
         else:
             r = 0.0
         return (

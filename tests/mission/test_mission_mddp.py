@@ -63,9 +63,9 @@ def test_boxed_in_it_does_not_move() -> None:
     here = float(clr[SPEC.cell_of(0.0, 0.0)])
     ix, iy, _ = SPEC.index(r.trajectory[:, 0], r.trajectory[:, 1])
     assert r.ok and clr[ix, iy].min() >= here - 0.021 and np.abs(r.trajectory).max() < 0.1
-    moving = np.zeros(SPEC.shape, bool) | block(-0.4, -0.4, 0.4, 0.4)  # no hole at all: it sits in an obstacle
-    r2 = Mddp(CFG).plan(UnicycleState(0.0, 0.0, 0.0), (5.0, 0.0), clearance(moving, SPEC.cell), SPEC)
-    assert not r2.ok and r2.admissible == 0 and "collides" in r2.reason
+    inside = clearance(block(-0.4, -0.4, 0.4, 0.4), SPEC.cell)  # sitting in a mapped obstacle (pose error)
+    r2 = Mddp(CFG).plan(UnicycleState(0.0, 0.0, 0.0), (5.0, 0.0), inside, SPEC)
+    assert r2.ok  # it may still leave it: nothing it could take brings it closer than it already is
 
 
 def test_too_fast_to_stop_before_a_wall_is_a_failure() -> None:

@@ -129,3 +129,40 @@ def test_a_wrong_first_position_is_recovered_from_by_re_initialising():
         ekf.update_position(t, 0.0, 0.0)
     st = ekf.state(S + 20 * S)
     assert ekf.resets >= 1 and math.hypot(*st.position[:2]) < 0.3
+
+
+def test_a_turning_vehicle_keeps_its_yaw_with_the_gyro_rate() -> None:
+    """Turning at the mission's 0.6 rad/s with attitude at 10 Hz: with ATTITUDE's yaw rate driving the
+    prediction no fix is rejected and the yaw follows; without it the innovations fail the gate (the yaw
+    lagged and the mission drove in circles in the closed loop)."""
+    from bus.frames import wrap_angle
+
+    rate = 0.6
+
+    def run(with_rate: bool) -> tuple[int, float]:
+        ekf = PoseEkf(EkfConfig())
+        worst = 0.0
+        for k in range(300):
+            t = 10 * S + k * S // 10
+            yaw = wrap_angle(rate * k / 10)
+            ekf.update_attitude(t, 0.0, 0.0, yaw, rate if with_rate else None)
+            if k > 5:
+                worst = max(worst, abs(wrap_angle(float(ekf.kf.x[6, 0]) - yaw)))
+        return ekf.rejected.get("yaw", 0), worst
+
+    rejected, worst = run(with_rate=True)
+    assert rejected == 0 and worst < 0.01
+    rejected_old, _ = run(with_rate=False)
+    assert rejected_old > 100
+
+
+def test_boot_clock_stamps_a_burst_when_it_was_measured() -> None:
+    from vehicle.telemetry import BootClock
+
+    bc = BootClock()
+    assert bc.stamp(0, 900) == 0  # before the clock has ticked: not used for the offset
+    assert bc.stamp(5_000_000_000, 1000) == 5_000_000_000  # the first message sets the offset
+    # three messages measured 100 ms apart but read in one burst 0.3 s late: their own times come back
+    assert [bc.stamp(5_400_000_000, ms) for ms in (1100, 1200, 1300)] == [5_100_000_000, 5_200_000_000, 5_300_000_000]
+    assert bc.stamp(5_350_000_000, 1400) == 5_350_000_000  # a less delayed message moves the offset earlier
+    assert bc.stamp(9_000_000_000, 10) == 9_000_000_000  # boot time went back: a reboot, learnt afresh

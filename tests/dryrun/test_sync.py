@@ -1,0 +1,43 @@
+"""Synchronous mode over the real processes: with perception slowed down (an injected delay per frame, as on
+a slow or loaded machine), the simulator still waits for it, so every camera frame yields exactly one
+perception/bev and every frame is answered by perception and mission; free-running, the same slow perception
+drops frames."""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+from aquabev.dryrun import DryRun, DryRunOptions
+from bus.mcap_read import iter_messages
+
+SLOW = {"perception": {"inject_delay_s": 0.15}}  # slower than the camera's 10 Hz at any sim speed
+
+
+def _run(out: Path, sync: bool) -> tuple[dict, Counter, list[str], list[str]]:
+    res = DryRun(DryRunOptions(world="L-1", time_limit_s=15.0, out_dir=out, quiet=True, isolated=True, sync=sync,
+                               extra=SLOW)).run()
+    counts: Counter = Counter()
+    cams, bevs = [], []
+    from bus import codec
+
+    for m in iter_messages(out / "recording.mcap"):
+        counts[m.topic] += 1
+        if m.topic in ("camera/image", "perception/bev"):
+            stamp = codec.decode(m.topic, m.data).timestamp.ToNanoseconds()
+            (cams if m.topic == "camera/image" else bevs).append(stamp)
+    return res, counts, cams, bevs
+
+
+def test_a_slow_perception_drops_no_frame_in_synchronous_mode(tmp_path: Path) -> None:
+    res, counts, cams, bevs = _run(tmp_path / "sync", sync=True)
+    assert res["state"] == "DONE", res
+    assert len(cams) > 100 and bevs == cams  # one BEV per frame, in order, none missing, none twice
+    assert counts["sim/sync"] == 2 * len(cams)  # perception and mission answered every frame
+    assert "no answer" not in (tmp_path / "sync" / "logs" / "sim_shim.log").read_text()
+
+
+def test_free_running_the_same_slow_perception_drops_frames(tmp_path: Path) -> None:
+    res, counts, cams, bevs = _run(tmp_path / "free", sync=False)
+    assert len(cams) > 100 and counts["sim/sync"] == 0
+    assert len(bevs) < 0.9 * len(cams)  # the reason synchronous mode exists
