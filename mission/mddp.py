@@ -23,6 +23,7 @@ from mission.config import MddpConfig
 from mission.grid import GridSpec
 
 ESCAPE_SLACK_M = 0.02  # an escaping rollout may come this much closer on its way (cell quantisation)
+ESCAPE_BAND_M = 0.1  # the escape rule also holds this far above the hull radius
 
 
 @dataclass(frozen=True)
@@ -96,7 +97,9 @@ class Mddp:
         clr = self._clearance_along(traj, clearance, spec)
         min_clr = clr.min(axis=1)
         here = self._clearance_along(np.array([[[s.x, s.y, s.yaw]]]), clearance, spec)[0, 0]
-        escaping = here <= c.hull_radius_m
+        # within the hull radius, or so close above it that every arc towards the goal dips under it (a vehicle
+        # parked at 0.36 m next to a 0.35 m limit stopped for good): take what gets no closer
+        escaping = here <= c.hull_radius_m + ESCAPE_BAND_M
         # Already closer to an obstacle than the hull allows (a drift, or an obstacle mapped late): only
         # rollouts that get no closer on the way may be taken (turning away, moving off), never one into it.
         ok = min_clr >= here - ESCAPE_SLACK_M if escaping else min_clr > c.hull_radius_m
