@@ -6,7 +6,7 @@ must do (`Outputs`: the setpoint, vehicle actions, a decision to run, a plan to 
 target tracker, the executor, decision points, waypoint bookkeeping, the stuck/scan/home logic and the
 MDDP local planner all live here. `mission/service.py` is the thin adapter (subscriptions, timers,
 queryables, worker threads, persistence); the lockstep regression test and the in-process closed loop
-(`mission/closed_loop.py`) drive this same object.
+(`aquabev/closed_loop.py`) drive this same object.
 
 Decisions: the planner may be an HTTP endpoint, so by default a decision is handed out
 (`Outputs.decision`, a `DecisionContext`) for the adapter to run with `run_decision` on a worker thread,
