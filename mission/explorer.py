@@ -28,12 +28,13 @@ from mission.config import MissionConfig
 from mission.executor import ACTIVE, Executor, MissionParams, Observation, State
 from mission.grid import astar, clearance, reachable
 from mission.maps import Pose2D, PoseHistory, WorldMaps
-from mission.mddp import Mddp, UnicycleState
+from mission.mddp import ESCAPE_BAND_M, Mddp, UnicycleState
 from mission.metrics import Metrics
 from mission.planner import DecisionContext, Planner, Waypoint, make_planner
 from mission.targets import TargetTracker
 from mission.verifier import Decision, Verifier, decide
 
+STILL_TICKS = 10  # control cycles standing still short of the goal before turning towards the path
 MAX_PENDING_FRAMES = 64  # BEV frames waiting for a pose after their stamp; older ones are skipped
 
 Log = Callable[[str, str], None]  # (level, message)
@@ -171,6 +172,7 @@ class Explorer:
         self.progress: tuple[int, float] | None = None  # (since ns, best distance to the waypoint)
         self.last_w = 0.0
         self.local_failures = 0  # consecutive MDDP cycles without an admissible rollout
+        self.still_ticks = 0  # consecutive cycles MDDP chose to stand still short of the goal
         self.empty_decisions = 0  # decisions in a row that gave no acceptable waypoint
         self.scan_until_ns = 0  # turning on the spot until then (after an empty decision)
 
@@ -297,6 +299,29 @@ class Explorer:
         one hull wide is one no sampled arc can follow)."""
         clr, _free = self.free_space()
         return clr > self.cfg.mddp.hull_radius_m + self.cfg.planner.path_margin_m
+
+    def escape_point(self, clr: np.ndarray, pose: Pose2D, radius_m: float = 1.5) -> tuple[float, float] | None:
+        """Where to go first when the vehicle is within MDDP's escape band of an obstacle: the cell of most
+        clearance within radius_m (the nearest of the best), else None. Going for the goal from there, every
+        arc towards it may dip under the hull radius and the vehicle sits still (it did, on its way home)."""
+        sp = self.maps.spec
+        c = sp.cell_of(pose.x, pose.y)
+        hull = self.cfg.mddp.hull_radius_m
+        if c is None or clr[c] > hull + ESCAPE_BAND_M:
+            return None
+        r = int(round(radius_m / sp.cell))
+        i0, j0 = max(c[0] - r, 0), max(c[1] - r, 0)
+        sub = clr[i0 : c[0] + r + 1, j0 : c[1] + r + 1]
+        ii, jj = np.mgrid[i0 : i0 + sub.shape[0], j0 : j0 + sub.shape[1]]
+        inside = (ii - c[0]) ** 2 + (jj - c[1]) ** 2 <= r * r
+        best = float(sub[inside].max())
+        if best <= clr[c] + sp.cell:
+            return None  # nothing clearly better nearby: leave it to MDDP
+        k = np.nonzero(inside & (sub >= best - 1e-6))
+        d = (ii[k] - c[0]) ** 2 + (jj[k] - c[1]) ** 2
+        m = int(np.argmin(d))
+        x, y = sp.center(ii[k][m], jj[k][m])
+        return float(x), float(y)
 
     def _leave_waypoint(self) -> None:
         """Done with the current waypoint (reached, its target seen, or given up on): not offered again."""
@@ -520,12 +545,16 @@ class Explorer:
                 self.head_home()
         clr, _free = self.free_space()
         fwd = math.cos(pose.yaw) * self.vel_ne[0] + math.sin(pose.yaw) * self.vel_ne[1]
+        local_goal, path = goal, local_path(self.path, pose)
+        escape = self.escape_point(clr, pose)
+        if escape is not None:  # too close to an obstacle: first out to open water nearby, then on
+            local_goal, path = escape, None
         res = self.mddp.plan(
             UnicycleState(pose.x, pose.y, pose.yaw, max(0.0, fwd), self.last_w),
-            goal,
+            local_goal,
             clr,
             self.maps.spec,
-            local_path(self.path, pose),
+            path,
         )
         if not res.ok:
             self._count("mddp_failures")
@@ -538,8 +567,21 @@ class Explorer:
                 self.request_decision("local_failure", now)
             return
         self.local_failures = 0
-        self.last_w = res.w
-        self._command(now, pose, depth, res.v, res.w)
+        v, w = res.v, res.w
+        if v < 0.02 and abs(w) < 0.05:
+            # MDDP's best is to stand still (every arc towards the goal dips under the hull radius): after a
+            # second of that, turn on the spot towards where the path goes, which opens other arcs
+            self.still_ticks += 1
+            if self.still_ticks >= STILL_TICKS:
+                aim = path[-1] if path is not None and len(path) else local_goal
+                err = math.atan2(aim[1] - pose.y, aim[0] - pose.x) - pose.yaw
+                err = (err + math.pi) % (2 * math.pi) - math.pi
+                w = math.copysign(pc.scan_rate_rad_s, err) if abs(err) > 0.2 else 0.0
+                v = 0.0
+        else:
+            self.still_ticks = 0
+        self.last_w = w
+        self._command(now, pose, depth, v, w)
 
     def _command(self, now: int, pose: Pose2D, depth: float | None, v: float, w: float) -> None:
         """The setpoint; vz holds the mission altitude above the seabed where one is set and reported

@@ -23,7 +23,7 @@ from mission.config import MddpConfig
 from mission.grid import GridSpec
 
 ESCAPE_SLACK_M = 0.02  # an escaping rollout may come this much closer on its way (cell quantisation)
-ESCAPE_BAND_M = 0.1  # the escape rule also holds this far above the hull radius
+ESCAPE_BAND_M = 0.05  # the escape rule also holds this far above the hull radius
 
 
 @dataclass(frozen=True)
