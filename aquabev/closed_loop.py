@@ -29,6 +29,7 @@ from mission.config import MissionConfig
 from mission.executor import MissionParams, State
 from mission.explorer import Command, Explorer
 from mission.maps import Pose2D
+from sim_shim.schedule import Schedule
 
 FRONTENDS = ("truth", "aquabev-nav", "aquabev", "oracle", "depth")
 END_STATES = (State.DONE, State.ABORTED)
@@ -117,9 +118,8 @@ class FrontEnd:
 
         self.name, self.sim = name, sim
         cfg = sim.config
-        self.fx, self.fy, self.cx, self.cy = cfg.intrinsics()
         if name == "truth":
-            self.labeler = truth.GeometryLabeler(sim.world, sim.model)
+            self.labeler = truth.ViewLabeler(sim.world, sim.model)  # what the simulator service publishes
         elif name in ("aquabev-nav", "aquabev", "oracle", "depth"):
             from perception.bev import BevCore, BevModel
             from perception.depth_frontend import DepthFrontEnd
@@ -137,10 +137,11 @@ class FrontEnd:
             raise ValueError(f"front end {name!r}: expected one of {', '.join(FRONTENDS)}")
 
     def fields(self, t_ns: int, rgb: np.ndarray, depth: np.ndarray) -> dict[str, np.ndarray]:
+        from sim_shim.truth import view_labels as truth_view_labels
+
         sim, cfg = self.sim, self.sim.config
         if self.name == "truth":
-            pos, r = sim.camera_pose()
-            lab = self.labeler.labels(sim.data, pos, r, self.fx, self.fy, cfg.camera_width, cfg.camera_height)
+            lab = truth_view_labels(self.labeler, sim)
             return {k: lab[k].astype(np.float32) for k in ("structure", "target", "observability")}
         from bus import bev_grid
         from sim_shim.service import compressed_image, jpeg
@@ -200,21 +201,12 @@ class ClosedLoop:
             self.cfg, log=lambda lvl, msg: self.log.append(f"{self.sim.t_ns / 1e9:8.2f} {lvl}: {msg}"), inline=True
         )
         self.frontend, self.world = frontend, world
-        self._next: dict[str, int] = {}
+        self.schedule = Schedule()
         self.holding = False
-        self.path_m = 0.0
-        self._last_xy: tuple[float, float] | None = None
         self.trajectory: list[tuple[float, float, float]] = []
 
     def _due(self, name: str, rate_hz: float) -> bool:
-        if rate_hz <= 0:
-            return False
-        t = self.sim.t_ns
-        nxt = self._next.get(name, t)
-        if t >= nxt:
-            self._next[name] = nxt + int(round(1e9 / rate_hz))
-            return True
-        return False
+        return self.schedule.due(name, rate_hz, self.sim.t_ns)
 
     # --- the vehicle side: what the vehicle service does with the mission's calls and setpoints ------------
     def _vehicle_state(self) -> VehicleState:
@@ -277,9 +269,6 @@ class ClosedLoop:
         if self._due("pose", 50.0):
             pose, vel = self._pose()
             x.on_pose(t, pose, vel, t)
-            if self._last_xy is not None and x.active():
-                self.path_m += math.hypot(pose.x - self._last_xy[0], pose.y - self._last_xy[1])
-            self._last_xy = (pose.x, pose.y)
         if self._due("vehicle", 10.0):
             x.on_vehicle(self._vehicle_state(), t)
         if self._due("camera", cfg.camera_rate_hz):

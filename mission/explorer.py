@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from bus.messages import SimTruth, VehicleState
+from mission import convert
 from mission.config import MissionConfig
 from mission.executor import ACTIVE, Executor, MissionParams, Observation, State
 from mission.grid import astar, clearance, reachable
@@ -219,8 +220,6 @@ class Explorer:
 
     def on_sonar(self, stamp_ns: int, pts: np.ndarray) -> None:
         """Sonar points (N, 3) in the sonar frame (x forward, y right, z down)."""
-        from mission import convert
-
         pose = self.poses.at(stamp_ns) or (self.poses.latest() or (0, None))[1]
         if pose is None:
             self._count("sonar_skipped_no_pose")

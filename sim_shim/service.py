@@ -21,6 +21,7 @@ from bus.clock import Clock, FollowedClock
 from bus.service import Service
 from bus.session import Bus
 from sim_shim.config import SimConfig
+from sim_shim.schedule import Schedule
 from sim_shim.simulator import Simulator
 from sim_shim.truth import ViewLabeler, view_labels
 from sim_shim.truth_msgs import depth_image, segmentation_image, truth_bev_grid, world_maps_grid
@@ -87,20 +88,13 @@ class SimService(Service):
         self._await_since = 0.0
         if self.cfg.sync_nodes:
             self.subscribe("sim/sync", self.on_sync)
-        self._next: dict[str, int] = {}
+        self.schedule = Schedule()
         self._wall0 = 0
         self._sim0 = 0
         self.frames = 0
 
     def _due(self, name: str, rate_hz: float) -> bool:
-        if rate_hz <= 0:
-            return False
-        t = self.sim.t_ns
-        nxt = self._next.get(name, t)
-        if t >= nxt:
-            self._next[name] = nxt + int(1e9 / rate_hz)
-            return True
-        return False
+        return self.schedule.due(name, rate_hz, self.sim.t_ns)
 
     def on_start(self) -> None:
         self._wall0, self._sim0 = time.monotonic_ns(), self.sim.t_ns
