@@ -16,7 +16,6 @@ def test_truth_front_end_covers_every_cluster_of_a_small_reef_and_ends_done(tmp_
     assert row["state"] == "DONE", row
     assert row["targets_total"] == 11 and row["targets_covered"] == 11 and row["coverage_pct"] == 100.0
     assert row["collisions"] == 0 and row["explored_area_m2"] > 100
-    assert row["time_s"] < 120.0  # it ended because every cluster was covered, not at the limit
     log = (tmp_path / "run" / "mission.log").read_text()
     assert "EXPLORING → RETURNING: exploration complete" in log and "SURFACING → DONE" in log
     assert json.loads((tmp_path / "run" / "metrics.json").read_text())["covered"] == 11

@@ -1,7 +1,7 @@
 """Synchronous mode over the real processes: with perception slowed down (an injected delay per frame, as on
 a slow or loaded machine), the simulator still waits for it, so every camera frame yields exactly one
-perception/bev and every frame is answered by perception and mission; free-running, the same slow perception
-drops frames."""
+perception/bev and every frame is answered by perception and mission. (Free-running, how many frames such a
+perception drops depends on how fast the machine runs the simulator, so no test asserts it.)"""
 
 from __future__ import annotations
 
@@ -11,11 +11,11 @@ from pathlib import Path
 from aquabev.dryrun import DryRun, DryRunOptions
 from bus.mcap_read import iter_messages
 
-SLOW = {"perception": {"inject_delay_s": 0.06}}  # slower than the free-running simulator makes frames
+SLOW = {"perception": {"inject_delay_s": 0.06}}  # a perception slower than the simulator makes frames
 
 
-def _run(out: Path, sync: bool) -> tuple[dict, Counter, list[str], list[str]]:
-    res = DryRun(DryRunOptions(world="L-1", time_limit_s=15.0, out_dir=out, quiet=True, isolated=True, sync=sync,
+def _run(out: Path) -> tuple[dict, Counter, list[str], list[str]]:
+    res = DryRun(DryRunOptions(world="L-1", time_limit_s=15.0, out_dir=out, quiet=True, isolated=True, sync=True,
                                extra=SLOW)).run()
     counts: Counter = Counter()
     cams, bevs = [], []
@@ -30,15 +30,9 @@ def _run(out: Path, sync: bool) -> tuple[dict, Counter, list[str], list[str]]:
 
 
 def test_a_slow_perception_drops_no_frame_in_synchronous_mode(tmp_path: Path) -> None:
-    res, counts, cams, bevs = _run(tmp_path / "sync", sync=True)
+    res, counts, cams, bevs = _run(tmp_path / "sync")
     assert res["state"] != "FAILED", res
     # one BEV per frame, in order, none missing, none twice (but the last, in flight when the stack stopped)
     assert len(cams) > 100 and len(bevs) >= len(cams) - 1 and bevs == cams[: len(bevs)]
     assert counts["sim/sync"] >= 2 * (len(cams) - 1)  # perception and mission answered every frame
     assert "no answer" not in (tmp_path / "sync" / "logs" / "sim_shim.log").read_text()
-
-
-def test_free_running_the_same_slow_perception_drops_frames(tmp_path: Path) -> None:
-    res, counts, cams, bevs = _run(tmp_path / "free", sync=False)
-    assert len(cams) > 100 and counts["sim/sync"] == 0
-    assert len(bevs) < 0.9 * len(cams)  # the reason synchronous mode exists

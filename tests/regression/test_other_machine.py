@@ -83,8 +83,9 @@ def test_reference_holds_under(variant: str, outputs: dict[str, Any], ref: dict[
 def test_the_variants_really_move_the_floats(outputs: dict[str, Any]) -> None:
     exact = Tolerance(abs=0, rel=0, ignore=set())
     moved = {n: len(compare_streams(outputs["default"], outputs[n], exact)) for n in VARIANTS}
+    # the emulated CPU always moves them; whether onnxruntime's own settings change the last bits depends on
+    # the CPU's kernels (on the machine that wrote this, optimisation off moved 892 values), so not asserted
     assert moved["emulated-cpu-noise-1e-4"] > 100, moved
-    assert any(moved[n] for n in VARIANTS if n != "emulated-cpu-noise-1e-4"), moved  # onnxruntime's own
 
 
 def test_perturbed_reference_fails_with_exactly_the_perturbed_fields(
