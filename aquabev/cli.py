@@ -8,7 +8,7 @@ import importlib
 import sys
 
 from aquabev.commands import COMMAND_MODULES
-from aquabev.errors import CliError
+from bus.errors import CliError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,7 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from aquabev.profile import ProfileError
+    from aquabev.stack import ProfileError
     from bus.session import BusError, CredentialsFileError
 
     ap = build_parser()

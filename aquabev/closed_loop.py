@@ -145,18 +145,18 @@ class FrontEnd:
             lab = truth_view_labels(self.labeler, sim)
             return {k: lab[k].astype(np.float32) for k in ("structure", "target", "observability")}
         from bus import bev_grid
-        from sim_shim.service import compressed_image, jpeg
+        from sim_shim.service import camera_image
 
         if self.name in ("aquabev-nav", "aquabev"):
-            grid = self.core.process(compressed_image(t_ns, jpeg(rgb, cfg.jpeg_quality)))
+            grid = self.core.process(camera_image(t_ns, rgb, cfg))
         else:  # the messages the simulator publishes for the depth front ends, through the same core
-            from sim_shim.truth_msgs import depth_image, segmentation_image
+            from sim_shim.truth_messages import depth_image, segmentation_image
 
             msgs = {"segmentation": segmentation_image(t_ns, sim.render_segmentation(reuse_scene=True))}
             if self.name == "oracle":
                 msgs["depth"] = depth_image(t_ns, depth)
             else:
-                msgs["image"] = compressed_image(t_ns, jpeg(rgb, cfg.jpeg_quality))
+                msgs["image"] = camera_image(t_ns, rgb, cfg)
             orient = tuple(float(v) for v in sim.vehicle.state().orientation)
             grid = self.dcore.process(msgs, self.calibration, orient)
         return bev_grid.from_foxglove(grid)
@@ -174,7 +174,7 @@ class ClosedLoop:
     ):
         import msgspec
 
-        from aquabev import profile as profile_mod
+        from aquabev import stack as profile_mod
         from sim_shim.ardusub import modes as M
         from sim_shim.config import SimConfig
         from sim_shim.embedded_ardusub import SimVehicle
@@ -249,6 +249,13 @@ class ClosedLoop:
         wire = clamp_setpoint(sp, here, self.safety, self.poly, c.stamp_ns)  # type: ignore[arg-type]
         if wire is None:
             return
+        from bus import frames
+        from vehicle.safety import position_target
+
+        last, self._last_sp_ns = getattr(self, "_last_sp_ns", None), c.stamp_ns  # as the vehicle service: a carrot
+        update_s = 0.0 if last is None else min(max(c.stamp_ns - last, 0) / 1e9, 0.5)
+        yaw = frames.euler_from_quat(tuple(st.orientation))[2]  # type: ignore[arg-type]
+        wire = position_target(wire, here, yaw, self.safety, self.poly, update_s)  # type: ignore[arg-type]
         msg = setpoint_message(self.emu.mav, wire, c.stamp_ns, 1, 1)  # what the vehicle service sends
         self.emu._position_target(msg, self.emu.t_s)
 
@@ -382,7 +389,7 @@ def _cli(args: Any) -> int:
     from rich.console import Console
     from rich.progress import Progress
 
-    from aquabev.errors import UsageError
+    from bus.errors import UsageError
     from sim_shim.worlds import WorldIdError, parse_world_id
 
     try:

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from aquabev.errors import CliError
+from bus.errors import CliError
 
 COMMAND_TRIES = 3  # arm/disarm: an unconfirmed command (a heartbeat late on a slow link) is sent again
 AT_DEPTH_M = 0.1  # "at the test depth" within this

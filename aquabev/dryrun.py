@@ -19,10 +19,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from aquabev import profile as profile_mod
+from aquabev import stack as profile_mod
 from aquabev import stackrun
-from aquabev.errors import CliError
 from bus import messages
+from bus.errors import CliError
 from bus.session import Bus, BusError, QueryTimeout
 
 # "truth": the upper bound, perception/bev from the simulator itself ([sim].truth_bev: the geometry labels of
@@ -106,12 +106,26 @@ def overrides(opts: DryRunOptions, base: profile_mod.Profile) -> dict[str, Any]:
     return profile_mod.merge(over, opts.extra) if opts.extra else over
 
 
-def compact(rec: Path) -> int:
-    """Rewrite a finished recording in large zstd chunks (the recorder closes a chunk every quarter second,
-    so that a kill loses at most that; a run that ended normally can afford fewer, better-compressed ones)."""
-    from bus.mcap_read import recover
+def finish_recording(rec: Path) -> int:
+    """The number of messages in a finished recording, indexing it first if it is not (a recorder that did not
+    stop cleanly leaves no summary; `recover` rewrites it into an indexed file).
 
-    tmp = rec.with_suffix(".compact.mcap")
+    A recording the recorder closed itself is kept as it is: its summary (chunk and message indexes,
+    statistics) is already there, and rewriting it in large zstd chunks, as this step once did, took ~17 s of
+    CPU after a 139 s run to make the file 1 % smaller than its quarter-second zstd chunks (LZ4 chunks now:
+    docs/benchmarks.md)."""
+    from mcap.reader import SeekingReader
+
+    from bus.mcap_read import DAMAGE, recover
+
+    try:
+        with open(rec, "rb") as f:
+            summary = SeekingReader(f, validate_crcs=True).get_summary()
+    except DAMAGE:
+        summary = None
+    if summary is not None and summary.statistics is not None:
+        return int(summary.statistics.message_count)
+    tmp = rec.with_suffix(".recovered.mcap")
     n, _res = recover(rec, tmp)
     tmp.replace(rec)
     return n
@@ -274,7 +288,7 @@ class DryRun:
 
         rec = o.out_dir / "recording.mcap"
         if rec.exists():
-            result["recording_messages"] = compact(rec)
+            result["recording_messages"] = finish_recording(rec)
             write_report(rec, o.out_dir / "report")
         result["recording"] = str(rec)
         result["report"] = str(o.out_dir / "report")

@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from aquabev import profile as profile_mod
-from aquabev.profile import ProcessEntry, Profile
+from aquabev import stack as profile_mod
+from aquabev.stack import ProcessEntry, Profile
 from aquabev.supervisor import after_exit
 from bus import messages
 from bus.router import Router

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from aquabev.dryrun import DryRun, DryRunOptions
-from aquabev.errors import CliError
+from bus.errors import CliError
 
 DEFAULT_WORLDS = [f"{t}-{s}" for t in "LSOKE" for s in (1, 2)]
 # "truth" (the simulator's geometry labels as perception/bev) is the upper bound the others are read against.

@@ -105,7 +105,7 @@ def write_profile(pool_profile: str, out_dir: Path, time_limit_s: float | None, 
     """Derive, write (`out_dir/profile.toml`) and load the rehearsal profile of `pool_profile`."""
     import tomli_w
 
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
 
     prof_pool = profile_mod.load(pool_profile)  # the pool profile must itself be valid (exit 2 names the key)
     pool = tomllib.loads(profile_mod.resolve(pool_profile).read_text())

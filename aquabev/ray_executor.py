@@ -20,7 +20,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from aquabev.errors import CliError, UsageError
+from bus.errors import CliError, UsageError
 
 INSTALL_HINT = "pip install -e '.[cluster]'"
 Case = tuple[str, str]

@@ -10,8 +10,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from aquabev.errors import CliError
-from aquabev.profile import ENV_ROUTER, Profile
+from aquabev.stack import ENV_ROUTER, Profile
+from bus.errors import CliError
 from bus.session import Bus, BusError, QueryTimeout
 
 

@@ -9,7 +9,7 @@ import threading
 import time
 from typing import Any
 
-from aquabev.profile import Profile
+from aquabev.stack import Profile
 from bus import codec, topics
 from bus.session import Bus
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from aquabev.profile import ProcessEntry
+from aquabev.stack import ProcessEntry
 
 
 @dataclass

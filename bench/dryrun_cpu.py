@@ -2,15 +2,19 @@
 
     PYTHONPATH=. .venv/bin/python bench/dryrun_cpu.py [--time-limit 90] [--speed 1] [--world L-1]
 
-Runs `aquabev dry-run --isolated` and samples /proc every second for the launcher's children (their
-cumulative user+system CPU time); prints CPU use per process as a share of one core. Results go in
-docs/benchmarks.md."""
+Runs `aquabev dry-run --isolated` and samples /proc every second for the dry run itself (the operator side:
+start, follow, the end-of-run recording check and report), the launcher (with the router) and the launcher's
+children (their cumulative user+system CPU time); prints CPU use per process as a share of one core and in ms
+of CPU per simulated second, and the whole command's CPU from the kernel's account of every descendant
+(getrusage of the waited children: what the per-process samples miss, e.g. a process's last second, is in it).
+Results go in docs/benchmarks.md."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -66,7 +70,6 @@ def main() -> None:
     ]
     p = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
     cpu: dict[str, float] = {}
-    first: dict[int, float] = {}
     stop = threading.Event()
 
     def sample() -> None:
@@ -74,19 +77,22 @@ def main() -> None:
             table = procs()
             launchers = {pid for pid, (pp, name, _c) in table.items() if pp == p.pid and name == "aquabev"}
             for pid, (pp, name, c) in table.items():
-                if pp in launchers or pid in launchers:
-                    key = name if pp in launchers else "launcher (router)"
-                    first.setdefault(pid, c)
-                    cpu[f"{key}#{pid}"] = c - first[pid]
+                if pp in launchers or pid in launchers or pid == p.pid:
+                    key = "dry-run" if pid == p.pid else name if pp in launchers else "launcher (router)"
+                    cpu[f"{key}#{pid}"] = c  # every one started after us: its whole CPU time, start-up included
             stop.wait(1.0)
 
     t0 = time.monotonic()
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     th = threading.Thread(target=sample, daemon=True)
     th.start()
     stdout, _ = p.communicate()
     stop.set()
     wall = time.monotonic() - t0
+    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    total = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
     res = json.loads(stdout)
+    sim_s = float(res["sim_s"])
     print(
         f"world {args.world}, time limit {args.time_limit:g} s, speed cap {args.speed:g}: mission {res['state']},"
         f" sim {res['sim_s']} s in {res['wall_s']} s of mission wall time: real-time factor {res['real_time_factor']}"
@@ -94,9 +100,13 @@ def main() -> None:
     by_name: dict[str, float] = {}
     for k, v in cpu.items():
         by_name[k.split("#")[0]] = by_name.get(k.split("#")[0], 0.0) + v
-    print(f"CPU over the whole command ({wall:.0f} s wall, incl. start and stop), % of one core:")
+    print(f"CPU over the whole command ({wall:.0f} s wall, incl. start and stop), % of one core, ms per sim s:")
     for name, c in sorted(by_name.items(), key=lambda kv: -kv[1]):
-        print(f"  {name:<22} {100 * c / wall:5.1f} %")
+        print(f"  {name:<22} {100 * c / wall:5.1f} %  {1000 * c / sim_s:6.0f} ms")
+    summed = sum(by_name.values())
+    print(f"  {'sum of the above':<22} {100 * summed / wall:5.1f} %  {1000 * summed / sim_s:6.0f} ms")
+    print(f"  {'whole command (rusage)':<22} {100 * total / wall:5.1f} %  {1000 * total / sim_s:6.0f} ms")
+    print(f"load average at the end: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
 
 
 if __name__ == "__main__":

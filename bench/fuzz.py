@@ -69,7 +69,7 @@ def _init_worker() -> None:
 
 def _replay_bus() -> None:
     if not T._bus:
-        from aquabev import profile as profile_mod
+        from aquabev import stack as profile_mod
         from bus.session import Bus
 
         T.replay_bus(Bus.open(profile_mod.load("sim").bus, retry_s=10))

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from aquabev import profile as profile_mod
+from aquabev import stack as profile_mod
 from bus.bev_grid import DEFAULT_GRID
 from mission.config import MapConfig, MissionConfig
 from mission.explorer import plan_path

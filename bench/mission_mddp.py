@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 
-from aquabev import profile as profile_mod
+from aquabev import stack as profile_mod
 from mission.config import MissionConfig
 from mission.grid import GridSpec, clearance
 from mission.mddp import Mddp, UnicycleState, step_unicycle

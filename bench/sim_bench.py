@@ -3,6 +3,10 @@ steps per second, sonar rays per second, and the real-time factor with the camer
 5 Hz — of the simulator core alone and of the service (`python -m sim_shim --speed 0`) over a real router.
 
     PYTHONPATH=. .venv/bin/python bench/sim_bench.py [--world L-1] [--seconds 10]
+    PYTHONPATH=. .venv/bin/python bench/sim_bench.py --parts [--rounds 3] [--no-ardusub]
+
+`--parts`: only the CPU per simulated second of each part of a sim tick, in-process (docs/benchmarks.md,
+"Simulator profile").
 
 Results are written down in docs/sim.md (not run by CI)."""
 
@@ -21,8 +25,8 @@ sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
 
+from bus.camera_msgs import jpeg  # noqa: E402
 from sim_shim.config import SimConfig  # noqa: E402
-from sim_shim.service import jpeg  # noqa: E402
 from sim_shim.simulator import Simulator  # noqa: E402
 
 
@@ -46,7 +50,7 @@ def core(world: str, seconds: float) -> None:
     print(f"world {world}, camera {cfg.camera_width}x{cfg.camera_height}, physics dt {cfg.physics_dt_s * 1e3:g} ms")
     print(f"render RGB+depth     {1e3 * timed(lambda: cam.render(sim.data), 30):7.1f} ms/frame")
     print(f"render segmentation  {1e3 * timed(lambda: cam.render_segmentation(sim.data), 30):7.1f} ms/frame")
-    from sim_shim.truth_msgs import depth_image, segmentation_image
+    from sim_shim.truth_messages import depth_image, segmentation_image
 
     seg = cam.render_segmentation(sim.data)
     def encode() -> None:
@@ -92,7 +96,7 @@ def core(world: str, seconds: float) -> None:
 def service(world: str, seconds: float, truth_images: bool) -> None:
     import tempfile
 
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
     from bus.config import BusConfig
     from bus.session import Bus
     from tests.conftest import child_env, free_port
@@ -153,7 +157,7 @@ def tick_cpu(world: str, rounds: int = 3) -> None:
 
     import msgspec
 
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
     from bus.config import BusConfig
     from bus.session import Bus
     from sim_shim.service import SimService
@@ -191,12 +195,96 @@ def tick_cpu(world: str, rounds: int = 3) -> None:
               f"{statistics.median(res[on]):6.0f} ms per simulated second (median of {rounds})")
 
 
+def parts(world: str, seconds: float, ardusub: bool = True) -> dict[str, float]:
+    """CPU time (all threads of this process, llvmpipe's included) per simulated second of each part of the
+    service's tick, in-process and without the bus: the embedded ArduSub (armed, POSHOLD, its telemetry to an
+    unused UDP port) and the physics step at the 100 Hz tick, and at the camera's 10 Hz the render
+    (RGB+depth), the image formation, the JPEG encode and the coverage update, at the sonar's 5 Hz the ray
+    cast. The vehicle flies a slow arc from the world's start, so each run sees the same frames."""
+    from bus.camera_msgs import image as camera_image
+    from sim_shim import camera as cam_mod
+    from sim_shim.ardusub.modes import POSHOLD
+    from sim_shim.embedded_ardusub import EmbeddedArduSub
+    from sim_shim.service import camera_intrinsics
+    from tests.conftest import free_port
+
+    cfg = SimConfig(world=world)
+    sim = Simulator(cfg, start_ns=0)
+    ap = EmbeddedArduSub(sim, [f"udpout:127.0.0.1:{free_port()}"]) if ardusub else None
+    if ap is not None:
+        ap.emulator.arm()
+        ap.emulator.set_mode(POSHOLD)
+    intr = camera_intrinsics(cfg)
+    cam = sim.camera
+    assert cam is not None
+    fx, fy, _, _ = cfg.intrinsics()
+    names = ("ardusub", "physics", "render", "form_image", "jpeg", "coverage", "sonar")
+    cpu = dict.fromkeys(names, 0.0)
+    ticks = int(round(seconds * cfg.clock_rate_hz))
+    tick_s = 1.0 / cfg.clock_rate_hz
+    clock = time.process_time
+    steer = np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.15])
+    t_all = clock()
+    for k in range(ticks):
+        t0 = clock()
+        if ap is not None:
+            ap(sim.t_ns, sim)  # the emulator's step (its command is replaced by the arc: POSHOLD would hold still)
+        t1 = clock()
+        sim.command = steer
+        sim.step(tick_s)
+        t2 = clock()
+        cpu["ardusub"] += t1 - t0
+        cpu["physics"] += t2 - t1
+        if k % int(round(cfg.clock_rate_hz / cfg.camera_rate_hz)) == 0:
+            t0 = clock()
+            with sim.lock:
+                rgb, depth = cam.render(sim.data)
+            t1 = clock()
+            rng_m = cam.range_of(depth)
+            lamp = cam_mod.lamp_falloff(rng_m, 1.0 / cam.ray_scale) if cfg.lights else None
+            img = cam_mod.form_image(rgb, rng_m, sim.water, lamp, 0.01, sim.rng)
+            t2 = clock()
+            camera_image(img, sim.t_ns, intr, cfg.jpeg_quality, order="rgb")
+            t3 = clock()
+            sim.update_coverage()
+            t4 = clock()
+            cpu["render"] += t1 - t0
+            cpu["form_image"] += t2 - t1
+            cpu["jpeg"] += t3 - t2
+            cpu["coverage"] += t4 - t3
+        if k % int(round(cfg.clock_rate_hz / cfg.sonar_rate_hz)) == 0:
+            t0 = clock()
+            sim.cast_sonar()
+            cpu["sonar"] += clock() - t0
+    total = clock() - t_all
+    if ap is not None:
+        ap.close()
+    sim.close()
+    out = {k: v / seconds * 1e3 for k, v in cpu.items()}
+    out["rest"] = total / seconds * 1e3 - sum(out.values())
+    out["total"] = total / seconds * 1e3
+    return out
+
+
+def print_parts(world: str, seconds: float, rounds: int, ardusub: bool = True) -> None:
+    runs = [parts(world, seconds, ardusub) for _ in range(rounds)]
+    print(f"sim tick parts, {world}, {seconds:g} s simulated, CPU ms per simulated second (median of {rounds}):")
+    for k in runs[0]:
+        print(f"  {k:11s} {statistics.median(r[k] for r in runs):7.1f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--world", default="L-1")
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--no-service", action="store_true")
+    ap.add_argument("--parts", action="store_true", help="only the per-part CPU of a sim tick (in-process)")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--no-ardusub", action="store_true", help="--parts without the embedded ArduSub")
     a = ap.parse_args()
+    if a.parts:
+        print_parts(a.world, a.seconds, a.rounds, not a.no_ardusub)
+        return
     core(a.world, a.seconds)
     if not a.no_service:
         tick_cpu(a.world)

@@ -16,8 +16,8 @@ import wlsonar
 from wlsonar import range_image_protocol as rip
 
 from sonar_driver import points
-from sonar_driver.core import SonarCore
 from sonar_driver.decode import decode_datagram, iter_stream
+from sonar_driver.range_messages import SonarCore
 
 CAPTURE = Path(__file__).resolve().parents[2] / "shared" / "data" / "sonar3d15" / "ship_short.sonar"
 

@@ -36,7 +36,7 @@ def main(n: int = 300) -> None:
     from pymavlink import mavutil
 
     import vehicle.connection  # noqa: F401
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
     from bus.messages import Setpoint
     from bus.session import Bus
     from vehicle.config import VehicleConfig

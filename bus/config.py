@@ -66,3 +66,11 @@ class BusConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
             raise ValueError("access_control: give either [bus.roles] or a raw access_control block, not both")
         if self.lease_ms < 100:
             raise ValueError(f"lease_ms: expected at least 100, found {self.lease_ms}")
+
+
+class RecorderConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """The `[recorder]` table: what bus/record_service.py writes to MCAP."""
+
+    topics: list[str] = []  # empty: every recorded catalog topic
+    flush_period_s: float = 0.25  # what a SIGKILL can lose at most
+    include_service_topics: bool = True  # `<service>/log` and `<service>/health`

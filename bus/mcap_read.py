@@ -34,6 +34,7 @@ from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
+from bus import codec
 from bus.limits import MCAP_MAX_RECORD_BYTES
 
 MCAP0_MAGIC = b"\x89MCAP0\r\n"  # the MCAP spec's leading (and trailing) magic
@@ -224,8 +225,6 @@ def recover(src: str | Path, dst: str | Path) -> tuple[int, ReadResult]:
 
 
 def _copy(src: str | Path, out: Any, prof: bytes | None) -> tuple[int, ReadResult]:
-    from bus import codec
-
     res = ReadResult()
     n = 0
     w = Writer(out, compression=CompressionType.ZSTD)

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from bus import codec, topics
+from bus import profile as profile_mod
 from bus.clock import Clock
 from bus.recorder import McapRecorder
 from bus.service import Service
@@ -33,9 +34,15 @@ class RecorderService(Service):
         clock: Clock | None = None,
         config: Any = None,
     ):
+        # The profile goes into the recording: the one injected as is, else the file as written with the tables
+        # every process shares resolved (the recorder reads no component's tables: bus/ imports no component).
+        raw: dict[str, Any] | None = None
+        if config is None:
+            config, raw, _path = profile_mod.load_with_data(None, self.profile_tables)
         super().__init__("recorder", bus, clock, config)
-        from aquabev import profile as profile_mod
-
+        recorded = profile_mod.to_dict(self.profile)
+        if raw is not None:
+            recorded = profile_mod.merge(raw, recorded)
         cfg = self.profile.recorder
         wanted = topic_names or cfg.topics or topics.recorded_topics()
         unknown = [t for t in wanted if t not in topics.CATALOG and not topics.is_service_topic(t)]
@@ -43,8 +50,9 @@ class RecorderService(Service):
             raise ValueError(f"not in the topic catalog: {', '.join(unknown)}")
         self.wanted = set(wanted)
         self.service_topics = cfg.include_service_topics and not topic_names
-        self.rec = McapRecorder(output_path(out), profile_mod.to_dict(self.profile), cfg.flush_period_s)
+        self.rec = McapRecorder(output_path(out), recorded, cfg.flush_period_s)
         self._q: queue.Queue[tuple[str, bytes, str, int]] = queue.Queue(maxsize=100000)
+        self._schemas: dict[tuple[str, str], str] = {}  # (topic, Zenoh encoding) -> schema, resolved once
         self.bus.subscribe("**", self._on_sample, raw=True)
         self.every(cfg.flush_period_s, self.rec.maybe_flush, wall=True)
 
@@ -55,18 +63,24 @@ class RecorderService(Service):
                 self._q.put_nowait((name, data, enc, recv_ns))
             except queue.Full:
                 self.count("dropped")
-            self._wake()
+            # no wake-up per sample: the loop comes round at least every 50 ms (Service.spin_once) and writes
+            # what has queued up in one go (a thread switch per message cost more than writing it)
 
     def spin_once(self, timeout_s: float = 0.05) -> None:
         super().spin_once(timeout_s)
+        n = 0
         while True:
             try:
                 name, data, enc, t = self._q.get_nowait()
             except queue.Empty:
                 break
-            schema = codec.schema_from_encoding(enc) or topics.schema_of(name)
+            schema = self._schemas.get((name, enc))
+            if schema is None:
+                schema = self._schemas[(name, enc)] = codec.schema_from_encoding(enc) or topics.schema_of(name)
             self.rec.write(name, schema, data, t)
-            self.count("recorded")
+            n += 1
+        if n:
+            self.count("recorded", n)
 
     def on_stop(self) -> None:
         self.spin_once(0)

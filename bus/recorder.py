@@ -1,11 +1,16 @@
 """The MCAP recorder core: one channel per topic with its schema, `log_time` in ns since the epoch.
 
-Messages go into zstd-compressed chunks; every `flush_period_s` the open chunk is closed and written with
+Messages go into LZ4-compressed chunks; every `flush_period_s` the open chunk is closed and written with
 its message indexes, so a recorder killed with SIGKILL loses at most that much (its last, open chunk), and
 `aquabev recover` rebuilds the summary from the complete chunks. A clean stop writes the summary: chunk
 and message indexes and statistics, so Foxglove opens a file of any size through its index (see
 docs/architecture.md). The resolved profile is attached at the start, so even a truncated file says how
 it was made.
+
+LZ4, not zstd: a dry run's bytes are mostly sonar points, BEV fields and the 1 Hz maps; zstd (level 3, all
+the mcap writer offers) took 2.7 s of CPU to write a 139 s run's 470 MB into 143 MB, LZ4 1.0 s into 176 MB
+(with no compression at all 0.8 s, 470 MB: the rest is the writer itself). Every MCAP reader (Foxglove,
+`mcap`, bus.mcap_read) reads both, and `aquabev recover` rewrites a file zstd-compressed where size matters.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from mcap.writer import CompressionType, Writer
 from bus import codec
 
 CHUNK_BYTES = 4 * 1024 * 1024  # a chunk closes at this size, or at the flush period, whichever comes first
+COMPRESSION = CompressionType.LZ4  # cheap while recording (see above)
 
 
 class McapRecorder:
@@ -27,7 +33,7 @@ class McapRecorder:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        self._w = Writer(self._f, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
+        self._w = Writer(self._f, chunk_size=CHUNK_BYTES, compression=COMPRESSION)
         self._w.start(profile="aquabev", library="aquabev-recorder")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}

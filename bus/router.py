@@ -7,6 +7,7 @@ import signal
 import sys
 import threading
 
+from bus import profile as profile_mod
 from bus.config import BusConfig
 from bus.session import BusError, open_session
 
@@ -21,8 +22,6 @@ class Router:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from aquabev import profile as profile_mod
-
     ap = argparse.ArgumentParser(prog="python -m bus.router", description="Run the stack's Zenoh router.")
     ap.add_argument("--profile", default=None, help="profile name or path (default: $AQUABEV_PROFILE or sim)")
     args = ap.parse_args(argv)

@@ -16,9 +16,10 @@ import time
 import traceback
 from collections import deque
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar
 
 from bus import messages, topics
+from bus import profile as profile_mod
 from bus.clock import Clock, FollowedClock, WallClock
 from bus.session import Bus
 
@@ -59,11 +60,13 @@ class _Timer:
 class Service:
     """Base of every component service."""
 
-    def __init__(self, name: str, bus: Bus | None = None, clock: Clock | None = None, config: Any = None):
-        from aquabev import profile as profile_mod
+    # The profile tables this service reads besides the common ones ({key: struct}): with no `config`
+    # injected, the service loads $AQUABEV_PROFILE (else `sim`) through bus/profile.py with these.
+    profile_tables: ClassVar[dict[str, type]] = {}
 
+    def __init__(self, name: str, bus: Bus | None = None, clock: Clock | None = None, config: Any = None):
         self.name = name
-        self.profile = config if config is not None else profile_mod.load()
+        self.profile = config if config is not None else profile_mod.load(None, self.profile_tables)
         self._owns_bus = bus is None
         self.bus = bus if bus is not None else Bus.open(self.profile.bus, retry_s=10.0)
         self.clock: Clock = clock if clock is not None else self._default_clock()

@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 
+from bus import profile as profile_mod
+from bus.session import BusError
+from mission.service import MissionService, main
+
 
 def cli(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
@@ -15,16 +19,11 @@ def cli(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--profile", default=None, help="profile name or path (default: $AQUABEV_PROFILE or sim)")
     args = ap.parse_args(argv)
-    from aquabev import profile as profile_mod
-    from bus.session import BusError
-
     try:
-        prof = profile_mod.load(args.profile)
+        prof = profile_mod.load(args.profile, MissionService.profile_tables)
     except profile_mod.ProfileError as e:
         print(f"mission: profile error: {e}", file=sys.stderr)
         return 2
-    from mission.service import main
-
     try:
         return main(config=prof)
     except BusError as e:

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from bus.messages import SimTruth, VehicleState
-from mission import convert
+from mission import bus_messages, render
 from mission.config import MissionConfig
 from mission.executor import ACTIVE, Executor, MissionParams, Observation, State
 from mission.grid import astar, clearance, reachable
@@ -226,7 +226,7 @@ class Explorer:
                 continue
             pose = self.poses.at(t)
             if pose is not None:  # the grid is drawn from the camera, not the vehicle's centre
-                pose = convert.offset_pose(pose, self.cfg.maps.bev_offset_m)
+                pose = bus_messages.offset_pose(pose, self.cfg.maps.bev_offset_m)
             if not self.maps.add_frame(fields, pose):
                 self._count("bev_skipped_no_pose")
                 continue
@@ -245,7 +245,7 @@ class Explorer:
         band = np.abs(pts[:, 2]) <= self.cfg.maps.sonar_height_band_m
         rng = np.hypot(pts[band, 0], pts[band, 1])
         self.metrics.on_sonar_min_range(float(rng.min()) if rng.size else None, self.active())
-        x, y, z = convert.sonar_to_world(pts, pose, self.cfg.maps.sonar_offset_m)
+        x, y, z = bus_messages.sonar_to_world(pts, pose, self.cfg.maps.sonar_offset_m)
         self.maps.add_sonar(stamp_ns, x, y, z, pose.z)
 
     def on_vehicle(self, msg: VehicleState, now: int) -> None:
@@ -464,8 +464,6 @@ class Explorer:
             approach_m=self.cfg.planner.approach_m,
         )
         if self.planner.name != "offline":
-            from mission import render
-
             img = render.render(
                 self.maps.spec,
                 ~free,

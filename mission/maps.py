@@ -93,6 +93,7 @@ class WorldMaps:
         self.frames_skipped = 0
         self.frames_rejected = 0  # of those skipped: a field held NaN or inf (never fused: max/mean spread it)
         self.sonar_stamp_ns = 0
+        self._version = 0  # see `version`
         self.last_view: tuple[Pose2D, np.ndarray] | None = None  # pose and observed mask of the last frame
         r = math.hypot(bev.x_max_m, bev.y_half_m)
         self._reach = r + cfg.cell_m
@@ -100,6 +101,7 @@ class WorldMaps:
     # --- BEV frames -----------------------------------------------------------------------------
     def add_frame(self, fields: dict[str, np.ndarray], pose: Pose2D | None) -> bool:
         """Fuse one BEV frame placed at `pose`; a missing pose skips (and counts) the frame."""
+        self._version += 1
         if pose is None or not all(math.isfinite(v) for v in (pose.x, pose.y, pose.yaw)):
             self.frames_skipped += 1
             return False
@@ -173,6 +175,7 @@ class WorldMaps:
     def add_sonar(self, stamp_ns: int, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, depth: float) -> int:
         """Decay the sonar layer to stamp_ns, then mark world points within the height band. Returns
         the number of points kept."""
+        self._version += 1
         if self.sonar_stamp_ns and stamp_ns > self.sonar_stamp_ns:
             self.sonar *= np.float32(math.exp(-(stamp_ns - self.sonar_stamp_ns) / 1e9 / self.cfg.sonar_decay_s))
         self.sonar_stamp_ns = max(stamp_ns, self.sonar_stamp_ns)
@@ -193,7 +196,15 @@ class WorldMaps:
         return float(self.explored_mask().sum()) * self.spec.cell**2
 
     # --- persistence ----------------------------------------------------------------------------
+    @property
+    def version(self) -> int:
+        """Counts the changes to the layers (frames fused or skipped, sonar scans, a load): the same number,
+        the same maps (an adapter saves them on change only)."""
+        return self._version
+
     def save(self, path: Path) -> None:
+        """Write every layer to `path` (.npz, uncompressed: zlib took 25 ms of CPU for a 400 x 400 grid's
+        five layers, ~130 ms of wall on a loaded machine, on the mission's loop; writing their 3.2 MB 5 ms)."""
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp.npz")
         meta = json.dumps(
@@ -204,7 +215,7 @@ class WorldMaps:
                 "sonar_ns": self.sonar_stamp_ns,
             }
         )
-        np.savez_compressed(
+        np.savez(
             tmp,
             structure=self.structure,
             target=self.target,
@@ -217,6 +228,7 @@ class WorldMaps:
 
     def load(self, path: Path) -> None:
         """Restore layers saved by save(); raises ValueError when the grid differs from this one."""
+        self._version += 1
         with np.load(path) as z:
             meta = json.loads(str(z["meta"]))
             spec = self.spec

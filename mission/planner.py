@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from mission.config import OpenAIConfig, PlannerConfig
-from mission.grid import GridSpec
+from mission.grid import GridSpec, wavefront_distance
 from mission.maps import Pose2D
 from mission.targets import Track
 
@@ -186,8 +186,6 @@ def frontier_clusters(ctx: DecisionContext, cfg: PlannerConfig) -> list[Frontier
     does not beat open reef a few metres on), times a mild preference for the current heading. Clusters
     with less gain than `min_gain_fraction` of that disc are pockets the camera has simply not looked into
     from close by; they are left out, and do not keep the exploration from completing."""
-    from mission.grid import wavefront_distance
-
     fm = frontier_mask(ctx)
     n, labels = cv2.connectedComponents(fm.astype(np.uint8), connectivity=8)
     if n <= 1:

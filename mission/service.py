@@ -23,12 +23,13 @@ from bus.clock import Clock
 from bus.messages import MissionStatus, NavState, Setpoint, SimTruth, SyncAck, VehicleState
 from bus.service import Service
 from bus.session import Bus, BusError
-from mission import convert
+from mission import bus_messages
 from mission.config import MissionConfig
 from mission.executor import ACTIVE, MissionParams, State
 from mission.explorer import Command, Explorer, Outputs, run_decision
 from mission.targets import TargetTracker, Track
 from mission.verifier import Decision
+from vehicle.config import VehicleConfig
 
 SERVICE = "mission"
 SYNC_WAIT_S = 2.0  # synchronous: wall seconds a frame waits for the vehicle's pose and state of it
@@ -94,6 +95,9 @@ def parse_start(body: dict[str, Any], cfg: MissionConfig) -> MissionParams:
 
 
 class MissionService(Service):
+    # [vehicle] for its `sync` only: in synchronous mode the mission answers a frame after the vehicle
+    profile_tables = {"mission": MissionConfig, "vehicle": VehicleConfig}
+
     def __init__(self, bus: Bus | None = None, clock: Clock | None = None, config: Any = None):
         super().__init__(SERVICE, bus, clock, config)
         self.cfg: MissionConfig = getattr(self.profile, "mission", None) or MissionConfig()
@@ -108,6 +112,7 @@ class MissionService(Service):
         self._calls: list[tuple[str, Future[dict[str, Any]]]] = []
         self._vehicle_calls = self._setpoints = 0  # made so far: synchronous, the vehicle waits for them (sim/sync)
         self._saved_state = self.x.executor.state  # the state saved last: a transition saves at once
+        self._maps_saved: tuple[Any, ...] | None = None  # (mission, maps object, its version) on disk
         self.subscribe("nav/pose", self.on_pose)
         self.subscribe("perception/bev", self.on_bev)
         self.subscribe("sonar/points", self.on_sonar, latest_only=True)
@@ -141,9 +146,8 @@ class MissionService(Service):
 
     # --- inputs ---------------------------------------------------------------------------------
     def on_pose(self, msg: NavState) -> None:
-        self.x.on_pose(
-            msg.stamp_ns, convert.pose_of(msg), (float(msg.velocity[0]), float(msg.velocity[1])), self.clock.now_ns()
-        )
+        velocity = (float(msg.velocity[0]), float(msg.velocity[1]))
+        self.x.on_pose(msg.stamp_ns, bus_messages.pose_of(msg), velocity, self.clock.now_ns())
         if self.cfg.sync:
             self._pose_stamp = max(self._pose_stamp, msg.stamp_ns)
             self._step_due()
@@ -193,7 +197,7 @@ class MissionService(Service):
 
     def on_sonar(self, msg: Any) -> None:
         try:
-            pts = convert.cloud_xyz(msg)
+            pts = bus_messages.cloud_xyz(msg)
         except ValueError as e:
             self.count("sonar_bad")
             self.last_error = f"sonar/points: {e}"
@@ -230,7 +234,7 @@ class MissionService(Service):
             self._decision = self._decider.submit(run_decision, self.x.planner, self.x.verifier, out.decision)
         if out.plan is not None:
             p = out.plan
-            self.publish("mission/plan", convert.plan_scene(p.stamp_ns, p.depth_m, p.waypoint, p.path, p.chain))
+            self.publish("mission/plan", bus_messages.plan_scene(p.stamp_ns, p.depth_m, p.waypoint, p.path, p.chain))
         if out.command is not None:
             self.send_setpoint(out.command)
 
@@ -283,7 +287,7 @@ class MissionService(Service):
             self.x.update_targets()
         m = self.x.maps
         for name, layer in (("structure", m.structure), ("target", m.target), ("explored", m.explored)):
-            self.publish(f"map/{name}", convert.map_grid(layer, m.spec, name, now))
+            self.publish(f"map/{name}", bus_messages.map_grid(layer, m.spec, name, now))
 
     def status(self) -> MissionStatus:
         now = self.clock.now_ns()
@@ -385,7 +389,10 @@ class MissionService(Service):
         x = self.x
         if not x.mission_id or x.restoring:  # a restored record waiting for the clock is still the one on disk
             return
-        x.maps.save(self.state_dir / "maps.npz")
+        key = (x.mission_id, id(x.maps), x.maps.version)
+        if key != self._maps_saved or not (self.state_dir / "maps.npz").exists():  # maps saved on change only
+            x.maps.save(self.state_dir / "maps.npz")
+            self._maps_saved = key
         p = x.executor.params
         rec = {
             "mission_id": x.mission_id,

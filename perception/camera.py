@@ -3,17 +3,27 @@
 The source is the profile's `[perception.camera].source`: a device index, a video file or a network stream
 OpenCV opens (BlueOS's RTSP H.264 through OpenCV's FFmpeg backend), or BlueOS's UDP stream, RTP H.264 on
 port 5600 by default, as `rtp-h264://ADDRESS:PORT` (perception/rtp_source.py: PyAV, as the OpenCV wheel has
-no GStreamer). Live sources are read on their own thread that keeps only the newest frame, stamped when it
-arrived (so a slow consumer never builds latency); files are read one frame per tick and stamped then.
-Frames are resized to the configured size, for which the intrinsics are given. An OpenCV source that will
+no GStreamer). Live sources are read on their own thread that keeps only the newest frame (so a slow consumer
+never builds latency); files are read one frame per tick.
+
+Every frame is stamped with its capture time on the service's clock (docs/DESIGN.md, Time), never the time it
+is published: a V4L2 device gives the driver's buffer timestamp (CAP_PROP_POS_MSEC, CLOCK_MONOTONIC), mapped
+to the clock by its age (`capture_stamp`); every other OpenCV source (files, RTSP, URLs, where POS_MSEC is a
+position in the media, not a time) is stamped when `grab()` returns, before the frame is decoded; an RTP
+stream's frames carry their RTP timestamps, mapped to the clock from the first frame's arrival
+(perception/rtp_source.py `MediaClock`). The messages are built by bus/camera_msgs.py, the simulator's builder
+too. Frames are resized to the configured size, for which the intrinsics are given. An OpenCV source that will
 not open or stops delivering is reported (state `error`) and reopened every 2 s; an RTP stream that never
 starts or stops is reported (state `error`, `stream_timeouts`/`source_lost`) while its port stays listened to.
 """
 
 from __future__ import annotations
 
+import argparse
 import queue
+import sys
 import threading
+import time
 from typing import Any
 
 import cv2
@@ -21,9 +31,12 @@ import numpy as np
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 
+from bus import camera_msgs
+from bus import profile as profile_mod
 from bus.clock import Clock
+from bus.errors import ProfileError
 from bus.service import Service
-from bus.session import Bus
+from bus.session import Bus, BusError
 from perception import rtp_source
 from perception.config import CameraConfig, PerceptionConfig
 
@@ -31,31 +44,53 @@ NAME = "camera"
 REOPEN_S = 2.0
 
 
-def calibration(cfg: CameraConfig, stamp_ns: int) -> CameraCalibration:
-    c = CameraCalibration(
-        frame_id=cfg.frame_id,
-        width=cfg.width,
-        height=cfg.height,
-        distortion_model=cfg.distortion_model,
-        D=list(cfg.distortion),
+DEVICE_STAMP_MAX_AGE_S = 1.0  # a device timestamp older than this at grab is not believed
+
+
+def intrinsics(cfg: CameraConfig) -> camera_msgs.Intrinsics:
+    return camera_msgs.Intrinsics(
+        width=cfg.width, height=cfg.height, fx=cfg.fx, fy=cfg.fy, cx=cfg.cx, cy=cfg.cy,
+        distortion_model=cfg.distortion_model, distortion=tuple(cfg.distortion), frame_id=cfg.frame_id,
     )
-    c.timestamp.FromNanoseconds(stamp_ns)
-    c.K.extend([cfg.fx, 0.0, cfg.cx, 0.0, cfg.fy, cfg.cy, 0.0, 0.0, 1.0])
-    c.R.extend([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])
-    c.P.extend([cfg.fx, 0.0, cfg.cx, 0.0, 0.0, cfg.fy, cfg.cy, 0.0, 0.0, 0.0, 1.0, 0.0])
-    return c
+
+
+def calibration(cfg: CameraConfig, stamp_ns: int) -> CameraCalibration:
+    return camera_msgs.calibration(intrinsics(cfg), stamp_ns)
 
 
 def encode(frame_bgr: np.ndarray, cfg: CameraConfig, stamp_ns: int) -> CompressedImage:
     """A captured BGR frame → the camera/image message at the configured size."""
-    if frame_bgr.shape[:2] != (cfg.height, cfg.width):
-        frame_bgr = cv2.resize(frame_bgr, (cfg.width, cfg.height), interpolation=cv2.INTER_AREA)
-    ok, buf = cv2.imencode(".jpg", frame_bgr, [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
-    if not ok:
-        raise ValueError("JPEG encoding failed")
-    m = CompressedImage(frame_id=cfg.frame_id, format="jpeg", data=buf.tobytes())
-    m.timestamp.FromNanoseconds(stamp_ns)
-    return m
+    return camera_msgs.image(frame_bgr, stamp_ns, intrinsics(cfg), cfg.jpeg_quality)
+
+
+def capture_stamp(now_ns: int, mono_now_ns: int, device_ms: float | None) -> int:
+    """The capture stamp on the clock of a frame grabbed at `now_ns` (that clock) = `mono_now_ns`
+    (time.monotonic_ns): the device's CLOCK_MONOTONIC timestamp `device_ms` moved back by the frame's age when it
+    is believable (after boot, not in the future, under DEVICE_STAMP_MAX_AGE_S old), else the grab time itself."""
+    if device_ms is None or not device_ms > 0:
+        return now_ns
+    age_ns = mono_now_ns - int(device_ms * 1e6)
+    if 0 <= age_ns <= DEVICE_STAMP_MAX_AGE_S * 1e9:
+        return now_ns - age_ns
+    return now_ns
+
+
+def device_stamps(cap: Any) -> bool:
+    """Whether the capture's CAP_PROP_POS_MSEC is the driver's capture time (V4L2's buffer timestamp)."""
+    try:
+        return bool(cap.getBackendName() == "V4L2")
+    except cv2.error:
+        return False
+
+
+def grab(cap: Any, clock: Clock, device: bool) -> tuple[np.ndarray, int] | None:
+    """The next frame of an OpenCV capture and its capture stamp (module docstring), else None."""
+    if not cap.grab():
+        return None
+    now_ns, mono_ns = clock.now_ns(), time.monotonic_ns()  # before decoding
+    stamp = capture_stamp(now_ns, mono_ns, cap.get(cv2.CAP_PROP_POS_MSEC) if device else None)
+    ok, frame = cap.retrieve()
+    return (frame, stamp) if ok else None
 
 
 def is_live(source: str) -> bool:
@@ -66,6 +101,8 @@ RTP_STATE = {"listening": "degraded", "receiving": "ok", "silent": "error", "fai
 
 
 class CameraService(Service):
+    profile_tables = {"perception": PerceptionConfig}
+
     def __init__(
         self,
         bus: Bus | None = None,
@@ -80,8 +117,10 @@ class CameraService(Service):
         self.rtp_endpoint = rtp_source.parse(self.source) if rtp_source.is_rtp(self.source) else None
         self.rtp: rtp_source.RtpH264Receiver | None = None
         self.cap: Any = None
-        self._frame: tuple[np.ndarray, int] | None = None  # the live reader's newest frame, its arrival stamp
+        self._frame: tuple[np.ndarray, int] | None = None  # the live reader's newest frame, its capture stamp
         self._fresh = False
+        self.captured = 0  # frames the live reader has grabbed (the newest is published)
+        self._device_stamps = False
         self._lock = threading.Lock()
         self._reader: threading.Thread | None = None
         self._reader_stop = threading.Event()
@@ -109,7 +148,9 @@ class CameraService(Service):
             self.count("open_failures")
             return
         self.cap, self.state = cap, "ok"
-        self.log("info", f"camera source {self.source!r} open")
+        self._device_stamps = device_stamps(cap)
+        stamps = "the device's capture timestamps" if self._device_stamps else "grab time"
+        self.log("info", f"camera source {self.source!r} open; frames stamped with {stamps}")
         if is_live(self.source):
             self._reader_stop.clear()
             self._reader = threading.Thread(target=self._read_loop, args=(cap,), name="camera-reader", daemon=True)
@@ -123,12 +164,13 @@ class CameraService(Service):
 
     def _read_loop(self, cap: Any) -> None:
         while not self._reader_stop.is_set():
-            ok, frame = cap.read()
-            if not ok:
+            got = grab(cap, self.clock, self._device_stamps)
+            if got is None:
                 self._reader_stop.set()
                 break
             with self._lock:
-                self._frame, self._fresh = (frame, self.clock.now_ns()), True
+                self._frame, self._fresh = got, True
+                self.captured += 1
 
     def _next_frame(self) -> tuple[np.ndarray, int] | None:
         """The frame to publish now and its stamp, else None."""
@@ -140,14 +182,13 @@ class CameraService(Service):
             if self._reader_stop.is_set() and not fresh:
                 self._lost("stream ended")
             return frame if fresh else None
-        ok, frame = self.cap.read()
-        if not ok and self.cfg.loop:
+        got = grab(self.cap, self.clock, self._device_stamps)
+        if got is None and self.cfg.loop:
             self.cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
-            ok, frame = self.cap.read()
-        if not ok:
+            got = grab(self.cap, self.clock, self._device_stamps)
+        if got is None:
             self._lost("end of file" if not self.cfg.loop else "file unreadable")
-            return None
-        return frame, self.clock.now_ns()
+        return got
 
     def _next_rtp_frame(self, rx: rtp_source.RtpH264Receiver) -> tuple[np.ndarray, int] | None:
         """Publish the receiver's news (logs, counters, state), then convert its newest frame if any."""
@@ -202,12 +243,6 @@ class CameraService(Service):
 
 
 def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None, argv: list[str] | None = None) -> int:
-    import argparse
-    import sys
-
-    from aquabev.profile import ProfileError
-    from bus.session import BusError
-
     ap = argparse.ArgumentParser(prog="python -m perception.camera", description=__doc__.split("\n\n")[0])
     ap.add_argument("--profile", help="profile name or path (default: $AQUABEV_PROFILE, else sim)")
     ap.add_argument(
@@ -218,9 +253,7 @@ def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None,
         if args.source is not None and rtp_source.is_rtp(args.source):
             rtp_source.parse(args.source)  # before the bus: a bad --source is refused at once
         if config is None and args.profile:
-            from aquabev import profile as profile_mod
-
-            config = profile_mod.load(args.profile)
+            config = profile_mod.load(args.profile, CameraService.profile_tables)
         svc = CameraService(bus, clock, config, source=args.source)
     except ProfileError as e:
         print(f"perception.camera: profile error: {e}", file=sys.stderr)

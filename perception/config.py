@@ -7,6 +7,8 @@ from typing import Literal
 
 import msgspec
 
+from perception import rtp_source
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -37,7 +39,6 @@ class CameraConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
             raise ValueError("jpeg_quality: must be within 1..100")
         if self.stream_timeout_s <= 0:
             raise ValueError("stream_timeout_s: must be positive")
-        from perception import rtp_source
 
         if rtp_source.is_rtp(self.source):
             try:

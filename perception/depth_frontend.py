@@ -35,6 +35,7 @@ import numpy as np
 
 from bus import frames
 from bus.bev_grid import DEFAULT_GRID, BevGrid
+from perception.bev import FrameError
 
 SEG_TARGET = 3
 SEG_WATER = 0
@@ -234,8 +235,6 @@ class DepthFrontEnd:
 def check_camera(cam: dict[str, float], orientation: Any) -> None:
     """FrameError unless the intrinsics are finite with positive size and focal lengths and the attitude is a
     finite, non-zero quaternion (x, y, z, w)."""
-    from perception.bev import FrameError
-
     try:
         vals = [float(cam[k]) for k in ("width", "height", "fx", "fy", "cx", "cy")]
     except (KeyError, TypeError, ValueError):

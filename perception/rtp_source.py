@@ -16,12 +16,15 @@ multicast group (224.0.0.0/4) is joined. RTCP takes PORT+1. PAYLOAD_TYPE is 96 (
 default) unless given; it must be dynamic (96..127).
 
 `RtpH264Receiver` runs on its own thread: every packet is decoded as it arrives (H.264 frames depend on the
-ones before), only the newest frame is kept, stamped with its arrival (the time the decoder gave it out), and
-the consumer converts just the frames it takes. Frames the decoder marks corrupt (lost packets) are dropped
-and counted. No frames for `timeout_s` is reported (status `silent`, a logged error, a counter) and the
-socket is reopened at once, with fresh RTP and decoder state for a sender that restarted (a restarted
-sender's new sequence numbers confuse a running RTP demuxer); the port stays listened to. A port another
-program holds is reported and retried every `RETRY_S`. Nothing here raises into the consumer.
+ones before), only the newest frame is kept, and the consumer converts just the frames it takes. A frame is
+stamped with its capture time as the sender wrote it, the RTP timestamp (the frame's pts in the stream's
+time_base, 1/90000 s), mapped to the consumer's clock by `MediaClock`: anchored at the first frame's arrival
+(the clock read when its last packet was read, before decoding), so a frame that waited in the network, the
+probe or the decoder keeps its own time, and never later than its arrival. Frames the decoder marks corrupt
+(lost packets) are dropped and counted. No frames for `timeout_s` is reported (status `silent`, a logged
+error, a counter) and the socket is reopened at once, with fresh RTP and decoder state for a sender that
+restarted (a restarted sender's new sequence numbers confuse a running RTP demuxer); the port stays listened
+to. A port another program holds is reported and retried every `RETRY_S`. Nothing here raises into the consumer.
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ DEFAULT_PAYLOAD_TYPE = 96
 RETRY_S = 2.0  # a socket that will not open is retried this often
 PROBE_S = 1.0  # longest FFmpeg may probe the stream (find_stream_info) before frames are read
 POLL_S = 0.5  # longest one blocking read lasts: how soon a stop is seen
+REANCHOR_S = 1.0  # a frame whose RTP time maps this much before its arrival re-anchors the stamps (MediaClock)
 
 
 class SourceError(ValueError):
@@ -109,6 +113,47 @@ def parse(source: str) -> RtpEndpoint:
     return RtpEndpoint(address, port, pt)
 
 
+class MediaClock:
+    """A stream's media time (pts × time_base, in ns) → the consumer's clock, for stamping frames at capture.
+
+    The first frame anchors it: its stamp is its arrival, and every later frame is stamped that plus its media
+    time since. A frame that comes sooner after its capture than the anchor did (the anchor waited somewhere)
+    moves the anchor to it, so no stamp is ever later than its frame's arrival; one more than `reanchor_s`
+    older than its arrival (the sender's clock jumped back, or runs slow) re-anchors at that arrival. A frame
+    without a media time (FFmpeg's RTP demuxer leaves the odd pts unset) is taken to follow the last one by its
+    duration; with neither, the arrival is the stamp. Pure: time comes in as arguments.
+    """
+
+    def __init__(self, reanchor_s: float = 1.0):
+        self.reanchor_ns = int(reanchor_s * 1e9)
+        self.offset_ns: int | None = None  # consumer clock − media time
+        self.last_media_ns: int | None = None
+        self.reanchors = 0
+
+    def stamp(self, media_ns: int | None, arrival_ns: int, duration_ns: int | None = None) -> int:
+        if media_ns is None and self.last_media_ns is not None and duration_ns:
+            media_ns = self.last_media_ns + duration_ns
+        self.last_media_ns = media_ns
+        if media_ns is None:
+            return arrival_ns
+        if self.offset_ns is None:
+            self.offset_ns = arrival_ns - media_ns
+        stamp = media_ns + self.offset_ns
+        if stamp > arrival_ns:
+            self.offset_ns, stamp = arrival_ns - media_ns, arrival_ns
+        elif arrival_ns - stamp > self.reanchor_ns:
+            self.offset_ns, stamp = arrival_ns - media_ns, arrival_ns
+            self.reanchors += 1
+        return stamp
+
+
+def media_ns(pts: int | None, time_base: Any) -> int | None:
+    """pts in time_base units (a Fraction) → ns, None if either is unknown."""
+    if pts is None or time_base is None:
+        return None
+    return int(pts * time_base * 1_000_000_000)
+
+
 def port_in_use(endpoint: RtpEndpoint) -> bool:
     """Whether another socket holds the UDP port (FFmpeg reports that only as 'invalid data')."""
     if ipaddress.IPv4Address(endpoint.address).is_multicast:
@@ -123,11 +168,13 @@ def port_in_use(endpoint: RtpEndpoint) -> bool:
 
 
 class RtpH264Receiver:
-    """Listens for one RTP H.264 stream on a thread; `take()` gives the newest decoded frame and its stamp.
+    """Listens for one RTP H.264 stream on a thread; `take()` gives the newest decoded frame and its stamp
+    (its RTP capture time on the `stamp_ns` clock, module docstring).
 
     status: `listening` (no frame yet), `receiving`, `silent` (no frame for timeout_s), `failed` (the socket
     does not open). Log lines for the owner to publish queue in `logs` as (level, message); `counters` are
-    cumulative (frames_decoded, h264_errors, corrupt_frames, stream_timeouts, source_lost, open_failures).
+    cumulative (frames_decoded, h264_errors, corrupt_frames, stream_timeouts, source_lost, open_failures,
+    stamp_reanchors: the RTP timestamps jumped back or drifted more than REANCHOR_S).
     """
 
     def __init__(self, endpoint: RtpEndpoint, timeout_s: float, stamp_ns: Callable[[], int] = time.time_ns):
@@ -136,7 +183,8 @@ class RtpH264Receiver:
         self.stamp_ns = stamp_ns
         self.status = "listening"
         self.size: tuple[int, int] | None = None
-        names = ("frames_decoded", "h264_errors", "corrupt_frames", "stream_timeouts", "source_lost", "open_failures")
+        names = ("frames_decoded", "h264_errors", "corrupt_frames", "stream_timeouts", "source_lost", "open_failures",
+                 "stamp_reanchors")
         self.counters: dict[str, int] = dict.fromkeys(names, 0)
         self.logs: queue.SimpleQueue[tuple[str, str]] = queue.SimpleQueue()
         self._newest: tuple[Any, int] | None = None
@@ -150,7 +198,7 @@ class RtpH264Receiver:
         self._thread.start()
 
     def take(self) -> tuple[Any, int] | None:
-        """The newest frame not taken yet (an av.VideoFrame) and its arrival stamp, else None."""
+        """The newest frame not taken yet (an av.VideoFrame) and its capture stamp, else None."""
         with self._lock:
             got, self._newest = self._newest, None
         return got
@@ -207,12 +255,14 @@ class RtpH264Receiver:
         stream.codec_context.thread_type = "SLICE"  # frame threads hold frames back (latency, stale frames)
         last_frame = time.monotonic()
         got_any = False
+        media = MediaClock(REANCHOR_S)  # fresh per opening: a restarted sender has new RTP timestamps
         while not self._stop.is_set():
             try:
                 for packet in container.demux(stream):
                     if self._stop.is_set():
                         return
-                    for frame in self._decode(av, stream, packet):
+                    arrival_ns = self.stamp_ns()  # the packet is read, not decoded yet
+                    for frame in self._decode(av, stream, packet, media, arrival_ns):
                         last_frame = time.monotonic()
                         if not got_any:
                             got_any = True
@@ -231,7 +281,7 @@ class RtpH264Receiver:
                 self._silent()
                 return
 
-    def _decode(self, av: Any, stream: Any, packet: Any) -> list[Any]:
+    def _decode(self, av: Any, stream: Any, packet: Any, media: MediaClock, arrival_ns: int) -> list[Any]:
         try:
             frames = stream.codec_context.decode(packet)
         except av.FFmpegError:
@@ -243,8 +293,13 @@ class RtpH264Receiver:
                 self._count("corrupt_frames")
                 continue
             self._count("frames_decoded")
+            reanchors = media.reanchors
+            tb = stream.time_base
+            stamp = media.stamp(media_ns(frame.pts, tb), arrival_ns, media_ns(getattr(frame, "duration", None), tb))
+            if media.reanchors != reanchors:
+                self._count("stamp_reanchors")
             with self._lock:
-                self._newest = (frame, self.stamp_ns())
+                self._newest = (frame, stamp)
             good.append(frame)
         return good
 

@@ -17,7 +17,9 @@ profile's `[perception.camera]`; a narrower camera is refused (`skipped_narrow_f
 
 from __future__ import annotations
 
+import argparse
 import functools
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -25,9 +27,11 @@ from typing import Any
 import msgspec
 
 from bus import messages
+from bus import profile as profile_mod
 from bus.clock import Clock
+from bus.errors import ProfileError
 from bus.service import Service
-from bus.session import Bus
+from bus.session import Bus, BusError
 from perception import camera_fit
 from perception.bev import BevCore, BevModel, FrameError, ModelError, stamp_of
 from perception.camera_fit import CameraFitError, Intrinsics
@@ -41,6 +45,8 @@ STREAM_TOPICS = {"image": "camera/image", "depth": "sim/depth", "segmentation": 
 
 
 class PerceptionService(Service):
+    profile_tables = {"perception": PerceptionConfig}
+
     def __init__(
         self,
         bus: Bus | None = None,
@@ -188,12 +194,6 @@ class PerceptionService(Service):
 
 
 def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None, argv: list[str] | None = None) -> int:
-    import argparse
-    import sys
-
-    from aquabev.profile import ProfileError
-    from bus.session import BusError
-
     ap = argparse.ArgumentParser(prog="python -m perception", description=__doc__.split("\n\n")[0])
     ap.add_argument("--profile", help="profile name or path (default: $AQUABEV_PROFILE, else sim)")
     ap.add_argument("--model", help="ONNX model to serve (default: the profile's model for the front end)")
@@ -205,9 +205,7 @@ def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None,
     args = ap.parse_args(argv)
     try:
         if config is None and args.profile:
-            from aquabev import profile as profile_mod
-
-            config = profile_mod.load(args.profile)
+            config = profile_mod.load(args.profile, PerceptionService.profile_tables)
         svc = PerceptionService(bus, clock, config, model_path=args.model, frontend=args.frontend)
     except ProfileError as e:
         print(f"perception: profile error: {e}", file=sys.stderr)

@@ -18,11 +18,13 @@ rangefinder) when recorded (height_above_floor). A cell holding a structure retu
 structure cell. (mission/maps.py's height band around the vehicle's depth
 is the wrong rule here: at the mission's 1.4 m altitude the rocks and corals lie below it.)
 
-Scores count cells the sonar could observe: the BEV fan (the camera's horizontal field of view,
-BevGrid.in_fov) intersected with the sonar's own horizontal fan (its field of view and range window, from its
-origin and heading at the sonar stamp). The prediction is structure >= 0.5. Precision, recall and IoU are
-summed over frames (intersections over unions, as sim_shim/truth.py's agreement), overall and per range bin
-of the BEV grid. No torch: the model runs in onnxruntime.
+Scores count cells the sonar observed: the BEV fan (the camera's horizontal field of view, BevGrid.in_fov)
+intersected with the sonar's own horizontal fan (its field of view and range window, from its origin and
+heading at the sonar stamp) and with the cells holding a return or crossed by a return's ray less than
+CARVE_M above the floor (observed_cells: near the vehicle the sonar's vertical fan passes over what the camera
+sees, and structure casts shadows; such cells say nothing about structure). The prediction is structure
+>= 0.5. Precision, recall and IoU are summed over frames (intersections over unions, as sim_shim/truth.py's
+agreement), overall and per range bin of the BEV grid. No torch: the model runs in onnxruntime.
 """
 
 from __future__ import annotations
@@ -39,8 +41,10 @@ import numpy as np
 from bus import bev_grid, codec, frames
 from bus.bev_grid import DEFAULT_GRID, BevGrid
 from bus.mcap_read import McapReadError, ReadResult, iter_messages, recorded_profile
-from mission import convert
+from mission import bus_messages
 from mission.maps import Pose2D, PoseHistory
+from perception import camera_fit
+from perception.bev import BevCore, BevModel, FrameError, ModelError, decode_jpeg
 
 BEV_TOPIC, IMAGE_TOPIC, SONAR_TOPIC, POSE_TOPIC = "perception/bev", "camera/image", "sonar/points", "nav/pose"
 THRESHOLD = 0.5  # predicted structure at or above this is structure
@@ -80,6 +84,7 @@ class Recording:
     floor: tuple[np.ndarray, np.ndarray]  # stamps, seabed depth under the vehicle (from altitude); may be empty
     bev_source: str
     truncated: bool = False
+    calibration: Any = None  # the last camera/calibration message, if any
 
 
 @dataclass
@@ -132,19 +137,23 @@ def _tf_mounts(tfs: dict[str, Any], prof: dict[str, Any] | None) -> Mounts:
         return Mounts(
             np.array([cam.translation.x, cam.translation.y, cam.translation.z]),
             np.array([son.translation.x, son.translation.y, son.translation.z]),
-            convert._rot(r, p, y),
+            bus_messages._rot(r, p, y),
             "tf",
         )
     sonar_cfg = (prof or {}).get("sonar") or {}
     if "mount_xyz_m" in sonar_cfg:
         rpy = [math.radians(a) for a in sonar_cfg.get("mount_rpy_deg", (0.0, 0.0, 0.0))]
         xyz = np.array(sonar_cfg["mount_xyz_m"], float)
-        return Mounts(np.array(CAMERA_MOUNT_M), xyz, convert._rot(*rpy), "profile")
+        return Mounts(np.array(CAMERA_MOUNT_M), xyz, bus_messages._rot(*rpy), "profile")
     return Mounts(np.array(CAMERA_MOUNT_M), np.array(SONAR_MOUNT_M), np.eye(3), "default")
 
 
-def read(path: Path, onnx: Path | None = None, threads: int = 2, grid: BevGrid = DEFAULT_GRID) -> Recording:
+def read(path: Path, onnx: Path | None = None, threads: int = 2, grid: BevGrid = DEFAULT_GRID,
+         need_bev: bool = True) -> Recording:
     """Everything the evaluation needs from one recording. SonarEvalError names a missing topic or a bad file.
+
+    need_bev=False (labels from the sonar, perception/sonar_labels.py): no BEV is read or computed, and
+    `camera/image` is required instead.
 
     With `onnx` the model is run on `camera/image` even when the recording has `perception/bev`; without it,
     `perception/bev` is used, else `camera/image` through `perception/models/aquabev_nav.onnx`."""
@@ -177,7 +186,7 @@ def read(path: Path, onnx: Path | None = None, threads: int = 2, grid: BevGrid =
                 image_msgs.append(msg)
             elif t == SONAR_TOPIC:
                 try:
-                    sonar.append((_stamp(msg), convert.cloud_xyz(msg)))
+                    sonar.append((_stamp(msg), bus_messages.cloud_xyz(msg)))
                 except ValueError:
                     continue
             elif t == POSE_TOPIC:
@@ -199,7 +208,9 @@ def read(path: Path, onnx: Path | None = None, threads: int = 2, grid: BevGrid =
     for topic in (SONAR_TOPIC, POSE_TOPIC):
         if topic not in seen:
             raise SonarEvalError(f"{path}: the recording has no {topic} messages")
-    use_model = onnx is not None or BEV_TOPIC not in seen
+    if not need_bev and IMAGE_TOPIC not in seen:
+        raise SonarEvalError(f"{path}: the recording has no {IMAGE_TOPIC} messages")
+    use_model = need_bev and (onnx is not None or BEV_TOPIC not in seen)
     if use_model and IMAGE_TOPIC not in seen:
         what = IMAGE_TOPIC if onnx is not None else f"{BEV_TOPIC} (nor {IMAGE_TOPIC} to run the model on)"
         raise SonarEvalError(f"{path}: the recording has no {what} messages")
@@ -208,7 +219,9 @@ def read(path: Path, onnx: Path | None = None, threads: int = 2, grid: BevGrid =
     except (OSError, ValueError):
         prof = None
     bev: list[tuple[int, dict[str, np.ndarray]]] = []
-    if use_model:
+    if not need_bev:
+        source = "none"
+    elif use_model:
         source, bev = _run_model(onnx, image_msgs, calibrations, threads, grid)
     else:
         source = BEV_TOPIC
@@ -223,7 +236,7 @@ def read(path: Path, onnx: Path | None = None, threads: int = 2, grid: BevGrid =
     poses = PoseHistory(max_gap_s=0.25, keep_s=1e9)
     att_t, att_r, att_p = [], [], []
     for stamp, msg in pose_rows:
-        p = convert.pose_of(msg)
+        p = bus_messages.pose_of(msg)
         poses.add(stamp, p)
         if p is not None:
             r, pi, _ = frames.euler_from_quat(tuple(msg.orientation))
@@ -246,15 +259,13 @@ def read(path: Path, onnx: Path | None = None, threads: int = 2, grid: BevGrid =
         floor=(np.array([f[0] for f in floor_rows], np.int64), np.array([f[1] for f in floor_rows])),
         bev_source=source,
         truncated=res.truncated,
+        calibration=calibrations[-1] if calibrations else None,
     )
 
 
 def _run_model(onnx: Path | None, images: list[Any], calibrations: list[Any], threads: int,
                grid: BevGrid) -> tuple[str, list[tuple[int, dict[str, np.ndarray]]]]:
     """camera/image → BEV fields with perception/bev.py's BevCore (onnxruntime), as the perception service."""
-    from perception import camera_fit
-    from perception.bev import BevCore, BevModel, FrameError, ModelError
-
     path = onnx if onnx is not None else Path(__file__).resolve().parent / "models" / "aquabev_nav.onnx"
     try:
         core = BevCore(BevModel(path, threads=threads, grid=grid))
@@ -289,7 +300,7 @@ def _attitude(rec: Recording, t_ns: int) -> tuple[float, float]:
 def body_to_world(rec: Recording, pose: Pose2D, t_ns: int, pts_body: np.ndarray) -> np.ndarray:
     """(N, 3) base_link points → world NED with the vehicle's full attitude at t (roll and pitch interpolated)."""
     roll, pitch = _attitude(rec, t_ns)
-    return pts_body @ convert._rot(roll, pitch, pose.yaw).T + np.array([pose.x, pose.y, pose.z])
+    return pts_body @ bus_messages._rot(roll, pitch, pose.yaw).T + np.array([pose.x, pose.y, pose.z])
 
 
 def camera_origin(rec: Recording, pose: Pose2D, t_ns: int) -> tuple[float, float]:
@@ -306,54 +317,120 @@ def sonar_world(rec: Recording, pts: np.ndarray, sonar_pose: Pose2D, sonar_ns: i
 
 
 FLOOR_FIT_RANGE_M = 10.0  # the floor is fitted to the returns this close (horizontally) to the sonar
-FLOOR_ITERATIONS = 4
+# Ground segmentation: the returns less than each of these above the current fit are kept and refitted, the
+# last being the structure clearance; starting wide, so a floor that rises or falls ahead of the vehicle by more
+# than the clearance is still found (starting at the clearance from the under-vehicle depth, the fit lost
+# the seabed on every slope: half the frames of a L-1 run, docs/perception.md).
+FLOOR_BANDS_M = (1.0, 0.6, 0.35)
+FLOOR_ITERATIONS = 3  # refits at the clearance itself
 
 
-def height_above_floor(world: np.ndarray, origin: np.ndarray, under: float | None, clearance_m: float) -> np.ndarray:
-    """Height of each return above the local seabed, fitted to this frame's own returns.
+def _design(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.stack([np.ones_like(a), a, b, a * a, a * b, b * b], axis=-1)
+
+
+def fit_floor(world: np.ndarray, origin: np.ndarray, under: float | None, clearance_m: float) -> np.ndarray | None:
+    """The local seabed under this frame's returns: coefficients of a quadratic surface z(dn, de) around the
+    sonar's origin (dn, de: north and east from it), or None when there is nothing to measure it from.
 
     The seabed is not flat (dunes, slopes: the under-vehicle depth is off by tens of cm a few metres ahead), so
-    the floor is a quadratic surface in (north, east) around the sonar, fitted by least squares to the returns
-    that lie below it (ground segmentation: start from the under-vehicle floor, or the deepest returns, keep the
-    returns less than clearance_m above the fit, refit). The under-vehicle floor (altitude) anchors the fit where
-    the sonar sees no seabed (nearer than ~4 m at 1.4 m altitude)."""
+    the floor is fitted by least squares to the returns that lie below it (ground segmentation: start from the
+    under-vehicle floor, or the deepest returns; keep the returns less than a band above the fit and refit, the
+    band narrowing from FLOOR_BANDS_M to clearance_m, so every return below the fit stays ground and structure,
+    above it, drops out step by step). The under-vehicle floor (altitude) anchors the fit where the sonar sees
+    no seabed (nearer than ~4 m at 1.4 m altitude)."""
     ok = np.isfinite(world).all(axis=1)
     dn, de, z = world[:, 0] - origin[0], world[:, 1] - origin[1], world[:, 2]
     near = ok & (np.hypot(dn, de) <= FLOOR_FIT_RANGE_M)
     if under is None and near.sum() < 20:
-        return np.full(len(world), np.inf)  # no floor to measure from: every return is structure
-
-    def design(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        return np.stack([np.ones_like(a), a, b, a * a, a * b, b * b], axis=1)
-
+        return None
     base = under if under is not None else float(np.percentile(z[near], 95))
+    coef = np.array([base, 0.0, 0.0, 0.0, 0.0, 0.0])
     floor = np.full(len(world), base)
     anchor_w = max(int(near.sum() // 10), 10)
-    for _ in range(FLOOR_ITERATIONS):
-        ground = near & (floor - z < clearance_m)
+    bands = [b for b in FLOOR_BANDS_M if b > clearance_m] + [clearance_m] * FLOOR_ITERATIONS
+    for band in bands:
+        ground = near & (floor - z < band)
         if ground.sum() < 20:
-            break
+            continue  # too few returns in this band: keep the fit, try the next
         a, b, zz = dn[ground], de[ground], z[ground]
         if under is not None:  # the point under the vehicle, weighted as a tenth of the returns
             a = np.concatenate([a, np.zeros(anchor_w)])
             b = np.concatenate([b, np.zeros(anchor_w)])
             zz = np.concatenate([zz, np.full(anchor_w, under)])
-        coef, *_ = np.linalg.lstsq(design(a, b), zz, rcond=None)
-        floor = design(dn, de) @ coef
-    return np.where(ok, floor - z, np.nan)
+        coef, *_ = np.linalg.lstsq(_design(a, b), zz, rcond=None)
+        floor = _design(dn, de) @ coef
+    return coef
+
+
+def height_above_floor(world: np.ndarray, origin: np.ndarray, under: float | None, clearance_m: float) -> np.ndarray:
+    """Height of each return above the local seabed (fit_floor); +inf for all when there is no floor to measure
+    from (every return is structure), NaN for non-finite returns."""
+    coef = fit_floor(world, origin, under, clearance_m)
+    if coef is None:
+        return np.full(len(world), np.inf)
+    ok = np.isfinite(world).all(axis=1)
+    floor = _design(world[:, 0] - origin[0], world[:, 1] - origin[1]) @ coef
+    return np.where(ok, floor - world[:, 2], np.nan)
+
+
+CARVE_M = 0.3  # a cell a return's ray crossed this low above the floor counts as observed
+CARVE_STEP_M = 0.1  # spacing of the samples along the rays for the observed cells (a cell)
+CARVE_RAY_STRIDE = 3  # every third return's ray is carved (neighbouring rays lie ~2 cm apart at 4 m)
+
+
+def observed_cells(grid: BevGrid, world: np.ndarray, origin: np.ndarray, coef: np.ndarray | None,
+                   cam: tuple[float, float], bev_yaw: float, carve_m: float) -> np.ndarray:
+    """Cells the sonar observed: those holding a return (seabed or structure), and those a return's ray crossed
+    less than carve_m above the floor (no structure taller than that stands there, or the ray had hit it).
+    Without a floor, the return cells only. Cells the sonar's beams passed high above (near the vehicle, the
+    40° vertical fan reaches the seabed only ~4 m out) or never reached (shadows) are not observed."""
+    ok = np.isfinite(world).all(axis=1)
+    w = world[ok]
+    out = np.zeros(grid.shape, bool)
+    if not len(w):
+        return out
+    bx, by = frames.world_to_bev(w[:, 0], w[:, 1], cam[0], cam[1], bev_yaw)
+    row, col, inside = grid.cell_of(bx, by)
+    out[row[inside], col[inside]] = True
+    if coef is None or carve_m <= 0:
+        return out
+    reach = math.hypot(grid.x_max_m, grid.y_half_m) + 1.0
+    d = w[::CARVE_RAY_STRIDE] - origin
+    h = np.hypot(d[:, 0], d[:, 1])
+    t_max = np.minimum(1.0, reach / np.maximum(h, 1e-6))  # the part of each ray within the grid's reach
+    n = int(math.ceil(min(float(h.max()), reach) / CARVE_STEP_M))
+    if n < 1:
+        return out
+    ts = np.linspace(0.0, 1.0, n + 1)[1:]
+    t = ts[None, :] * t_max[:, None]  # (rays, samples)
+    sn, se_, sz = (origin[k] + t * d[:, k:k + 1] for k in range(3))
+    floor = _design(sn - origin[0], se_ - origin[1]) @ coef
+    low = (floor - sz) < carve_m
+    sx, sy = frames.world_to_bev(sn[low], se_[low], cam[0], cam[1], bev_yaw)
+    row, col, inside = grid.cell_of(sx, sy)
+    out[row[inside], col[inside]] = True
+    return out
 
 
 def sonar_in_bev(rec: Recording, pts: np.ndarray, sonar_pose: Pose2D, sonar_ns: int, cam: tuple[float, float],
-                 bev_yaw: float, clearance_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                          tuple[float, float, float]]:
+                 bev_yaw: float, clearance_m: float, carve_m: float | None = None,
+                 grid: BevGrid = DEFAULT_GRID) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                        tuple[float, float, float], np.ndarray | None]:
     """Sonar points → (x, y) in the bev frame of the BEV image, the structure mask (at least clearance_m above
-    the floor), and the sonar's origin and heading in that frame (x, y, yaw)."""
+    the floor), the sonar's origin and heading in that frame (x, y, yaw), and (carve_m given) the cells it
+    observed (observed_cells)."""
     world, origin = sonar_world(rec, pts, sonar_pose, sonar_ns)
     under = float(np.interp(sonar_ns, *rec.floor)) if rec.floor[0].size else None
-    structure = height_above_floor(world, origin, under, clearance_m) >= clearance_m
+    coef = fit_floor(world, origin, under, clearance_m)
+    if coef is None:
+        structure = np.ones(len(world), bool)
+    else:
+        structure = (_design(world[:, 0] - origin[0], world[:, 1] - origin[1]) @ coef - world[:, 2]) >= clearance_m
     bx, by = frames.world_to_bev(world[:, 0], world[:, 1], cam[0], cam[1], bev_yaw)
     ox, oy = frames.world_to_bev(np.array([origin[0]]), np.array([origin[1]]), cam[0], cam[1], bev_yaw)
-    return bx, by, structure, (float(ox[0]), float(oy[0]), frames.wrap_angle(sonar_pose.yaw - bev_yaw))
+    seen = None if carve_m is None else observed_cells(grid, world, origin, coef, cam, bev_yaw, carve_m)
+    return bx, by, structure, (float(ox[0]), float(oy[0]), frames.wrap_angle(sonar_pose.yaw - bev_yaw)), seen
 
 
 def sonar_fan(grid: BevGrid, origin: tuple[float, float, float], fov_h_rad: float, r_min: float,
@@ -397,10 +474,11 @@ class Evaluation:
     recording: Recording
     clearance_m: float
     sonar_delay_ns: int = 0
+    carve_m: float = 0.0
 
 
 def evaluate(rec: Recording, grid: BevGrid = DEFAULT_GRID, bin_m: float = 1.0, keep: int = 0,
-             clearance_m: float = CLEARANCE_M, sonar_delay_ns: int = 0) -> Evaluation:
+             clearance_m: float = CLEARANCE_M, sonar_delay_ns: int = 0, carve_m: float | None = None) -> Evaluation:
     """Score every BEV frame that has a sonar frame within a period and a pose at both stamps. `keep`: how many
     frames (evenly spaced) keep their arrays for figures; all are counted. `sonar_delay_ns`: the sonar's data is
     taken as of that much before its stamp (a stamp taken after the ping), for the pairing and the pose."""
@@ -425,8 +503,9 @@ def evaluate(rec: Recording, grid: BevGrid = DEFAULT_GRID, bin_m: float = 1.0, k
             skipped["no_pose"] += 1
             continue
         cam = camera_origin(rec, pose_b, stamp)
-        bx, by, band, origin = sonar_in_bev(rec, pts, pose_s, s_ns, cam, pose_b.yaw, clearance_m)
-        region = fov & sonar_fan(grid, origin, rec.fov_h_rad, rec.range_min_m, rec.range_max_m)
+        carve = CARVE_M if carve_m is None else carve_m
+        bx, by, band, origin, seen = sonar_in_bev(rec, pts, pose_s, s_ns, cam, pose_b.yaw, clearance_m, carve, grid)
+        region = fov & sonar_fan(grid, origin, rec.fov_h_rad, rec.range_min_m, rec.range_max_m) & seen
         row, col, ok = grid.cell_of(bx, by)
         ok &= band
         ok[ok] = region[row[ok], col[ok]]  # only returns inside the BEV fan and the sonar's own
@@ -448,7 +527,7 @@ def evaluate(rec: Recording, grid: BevGrid = DEFAULT_GRID, bin_m: float = 1.0, k
             if i not in pick:
                 fr.pred = fr.sonar = fr.region = fr.points_bev = np.zeros(0)
     return Evaluation(out, overall, [(a, b, c) for (a, b), c in zip(edges, per_bin, strict=True)], skipped,
-                      period, rec, clearance_m, sonar_delay_ns)
+                      period, rec, clearance_m, sonar_delay_ns, CARVE_M if carve_m is None else carve_m)
 
 
 def kept_frames(ev: Evaluation) -> list[FrameResult]:
@@ -470,6 +549,7 @@ def summary(ev: Evaluation, path: Path) -> dict[str, Any]:
         "sonar_fov_h_deg": math.degrees(rec.fov_h_rad),
         "sonar_range_m": [rec.range_min_m, rec.range_max_m],
         "structure_clearance_m": ev.clearance_m,
+        "observed_carve_m": ev.carve_m,
         "floor": "fitted to the returns, anchored by vehicle/state altitude" if rec.floor[0].size else (
             "fitted to the returns (no altitude recorded)"),
         "mounts": {"source": rec.mounts.source, "camera_xyz_m": rec.mounts.camera_xyz.tolist(),
@@ -500,7 +580,8 @@ def markdown(s: dict[str, Any]) -> str:
         "",
         f"BEV from {s['bev_source']}; {s['frames_scored']} of {s['frames_bev']} frames scored (sonar within "
         f"{s['sonar_period_s']:.3f} s; skipped {s['frames_skipped']}); structure >= {s['threshold']}; cells in "
-        f"the BEV fan and the sonar's {s['sonar_fov_h_deg']:.0f}° fan; structure returns at least "
+        f"the BEV fan and the sonar's {s['sonar_fov_h_deg']:.0f}° fan that the sonar observed (a return in them, or "
+        f"a ray less than {s['observed_carve_m']:g} m above the floor); structure returns at least "
         f"{s['structure_clearance_m']:g} m above the floor ({s['floor']}).",
         "",
         "| " + " | ".join(HEADER) + " |",
@@ -529,8 +610,6 @@ def figures(ev: Evaluation, out: Path, grid: BevGrid = DEFAULT_GRID) -> list[Pat
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from perception.bev import FrameError, decode_jpeg
 
     ext = [-grid.y_half_m, grid.y_half_m, 0.0, grid.x_max_m]  # x forward up, y right to the right
     img_stamps = sorted(ev.recording.images)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim_shim.mj import mujoco
+from sim_shim.mujoco_gl import mujoco
 from sim_shim.worlds.mjcf import seg_class_of_name
 
 
@@ -43,19 +43,38 @@ WATER_TYPES: dict[str, Water] = {
 
 def form_image(rgb: np.ndarray, range_m: np.ndarray, water: Water, lamp: np.ndarray | None = None,
                noise_std: float = 0.0, rng: np.random.Generator | None = None) -> np.ndarray:
-    """In-air render (uint8 H×W×3) and range along each ray (m, inf for open water) → underwater image uint8."""
-    j = rgb.astype(np.float32) / 255.0
-    r = np.where(np.isfinite(range_m), range_m, 1e4).astype(np.float32)[..., None]
-    bd = np.asarray(water.beta_d, np.float32)
-    bb = np.asarray(water.beta_b, np.float32)
-    binf = np.asarray(water.b_inf, np.float32)
-    direct = j * np.exp(-bd * r)
-    if lamp is not None:
-        direct *= lamp[..., None]
-    out = direct + binf * (1.0 - np.exp(-bb * r))
+    """In-air render (uint8 H×W×3) and range along each ray (m, inf for open water) → underwater image uint8.
+
+    float32 throughout, one colour channel at a time on contiguous H×W planes into preallocated buffers: the same
+    operations in the same order on the same values as the whole-image form (J/255 · exp(−β_D·R) [· L] +
+    B∞ · (1 − exp(−β_B·R)), plus float32 noise, clipped, ·255 + 0.5, truncated), so the same bytes, at a third of
+    its cost: broadcasting a 3-vector over H×W×1 runs numpy's inner loops 3 elements at a time. The noise is
+    drawn as before (float64 normals, one per pixel and channel, from `rng`), so the random stream is unchanged."""
+    h, w = range_m.shape
+    r = np.where(np.isfinite(range_m), range_m, 1e4).astype(np.float32)
+    out = np.empty((h, w, 3), np.float32)
+    e = np.empty((h, w), np.float32)
+    jc = np.empty((h, w), np.float32)
+    for c in range(3):
+        np.divide(rgb[..., c], np.float32(255.0), out=jc, dtype=np.float32)  # J
+        np.multiply(r, -np.float32(water.beta_d[c]), out=e)
+        np.exp(e, out=e)
+        jc *= e  # direct
+        if lamp is not None:
+            jc *= lamp
+        np.multiply(r, -np.float32(water.beta_b[c]), out=e)
+        np.exp(e, out=e)
+        np.subtract(np.float32(1.0), e, out=e)
+        e *= np.float32(water.b_inf[c])  # backscatter
+        np.add(jc, e, out=out[..., c])
     if noise_std > 0 and rng is not None:
-        out += rng.normal(0.0, noise_std, size=out.shape).astype(np.float32)
-    return (np.clip(out, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+        z = rng.standard_normal(out.shape)  # = rng.normal(0, noise_std): 0 + noise_std · z, the same draws
+        z *= noise_std
+        out += z.astype(np.float32)
+    np.clip(out, 0.0, 1.0, out=out)
+    out *= np.float32(255.0)
+    out += np.float32(0.5)
+    return out.astype(np.uint8)
 
 
 def lamp_falloff(range_m: np.ndarray, ray_cos: np.ndarray, ambient: float = 0.35, ref_m: float = 2.0) -> np.ndarray:
@@ -98,6 +117,21 @@ class Camera:
         v = (np.arange(height) + 0.5 - self.cy) / self.fy
         uu, vv = np.meshgrid(u, v)
         self.ray_scale = np.sqrt(1 + uu**2 + vv**2).astype(np.float32)  # range = z · ray_scale
+        # View-frustum culling (speed only, the same pixels): a geom whose bounding sphere lies wholly outside the
+        # camera's frustum draws no fragment, but llvmpipe still pays for its vertices and draw call, which is most
+        # of a frame's cost. Such geoms are moved, for the scene update only, into a geom group nothing else uses
+        # and this camera's option hides; the scene then holds only geoms that can reach a pixel, in their order.
+        used = set(int(g) for g in model.geom_group)
+        free = [g for g in range(len(self.opt.geomgroup)) if g not in used]
+        self._hide_group = free[-1] if free else None  # None: no free group, no culling
+        if self._hide_group is not None:
+            self.opt.geomgroup[self._hide_group] = 0
+        rb = np.asarray(model.geom_rbound, float)
+        self._rbound = np.where(rb > 0, rb * 1.01 + 0.01, np.inf)  # 0: a plane, infinite (never culled)
+        half_v = math.atan(math.tan(fovy / 2) * 1.02)
+        half_h = math.atan(math.tan(fovy / 2) * width / height * 1.02)  # MuJoCo: fovy and the viewport's aspect
+        self._frustum = (math.cos(half_h), math.sin(half_h), math.cos(half_v), math.sin(half_v))
+        self.culled = 0  # geoms left out of the last scene update (for cost measurements)
 
     def _render(self, data: mujoco.MjData | None, segment: bool) -> None:
         """One pass; data None re-renders the scene of the previous pass (same state, no scene update)."""
@@ -105,10 +139,32 @@ class Camera:
         self.scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = int(segment)
         self.scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = int(segment)
         if data is not None:
-            mujoco.mjv_updateScene(self.model, data, self.opt, self.pert, self.mjcam, mujoco.mjtCatBit.mjCAT_ALL,
-                                   self.scene)
+            out = self.outside_frustum(data) if self._hide_group is not None else None
+            self.culled = int(out.sum()) if out is not None else 0
+            if self.culled:
+                groups = self.model.geom_group
+                saved = groups.copy()
+                groups[out] = self._hide_group
+                try:
+                    mujoco.mjv_updateScene(self.model, data, self.opt, self.pert, self.mjcam,
+                                           mujoco.mjtCatBit.mjCAT_ALL, self.scene)
+                finally:
+                    groups[:] = saved
+            else:
+                mujoco.mjv_updateScene(self.model, data, self.opt, self.pert, self.mjcam, mujoco.mjtCatBit.mjCAT_ALL,
+                                       self.scene)
         mujoco.mjr_render(self.viewport, self.scene, self.ctx)
         mujoco.mjr_readPixels(self._rgb, None if segment else self._depth, self.viewport, self.ctx)
+
+    def outside_frustum(self, data: mujoco.MjData) -> np.ndarray:
+        """Per model geom: its bounding sphere (MuJoCo's geom_rbound, 1 % + 1 cm larger) lies wholly outside this
+        camera's view frustum (side planes 2 % wider, near and far clip planes), so it cannot reach a pixel."""
+        rel = (data.geom_xpos - data.cam_xpos[self.cam_id]) @ data.cam_xmat[self.cam_id].reshape(3, 3)
+        x, y, fwd = rel[:, 0], rel[:, 1], -rel[:, 2]  # camera frame: x right, y up, looking along -z
+        ch, sh, cv, sv = self._frustum
+        r = self._rbound
+        return ((fwd + r < self.near) | (fwd - r > self.far)
+                | (np.abs(x) * ch - fwd * sh > r) | (np.abs(y) * cv - fwd * sv > r))
 
     def render(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """(in-air RGB uint8 H×W×3, depth float32 H×W in metres along the optical axis, inf where open water)."""

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bus.bev_grid import DEFAULT_GRID, BevGrid
+from sim_shim.config import SimConfig
 
 
 @dataclass(frozen=True)
@@ -110,8 +111,6 @@ def figure(view_fovs: tuple[float, float], altitude_m: float, tilts: list[float]
 
 
 def main(argv: list[str] | None = None) -> int:
-    from sim_shim.config import SimConfig
-
     p = argparse.ArgumentParser(prog="python -m sim_shim.camera_geometry", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--altitude", type=float, default=1.4, metavar="M", help="altitude for the figure (default 1.4)")

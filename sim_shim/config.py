@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Literal
 
 import msgspec
+
+from sim_shim.ardusub import faults as ardusub_faults
+from sim_shim.sonar3d15 import faults as sonar_faults
 
 # The BlueROV2 low-light HD camera at its native 1280×720, with the 80° horizontal FOV the BEV grid assumes.
 BASE_WIDTH, BASE_HEIGHT = 1280, 720
@@ -46,21 +50,15 @@ class SimFaults(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
         except ValueError as e:
             raise ValueError(f"sonar_datagrams: {e}") from None
 
-    def mavlink(self):  # type: ignore[no-untyped-def]
+    def mavlink(self) -> ardusub_faults.FaultConfig:
         """The ArduSub emulator's FaultConfig (sim_shim/ardusub/faults.py)."""
-        from sim_shim.ardusub.faults import FaultConfig
-
-        return FaultConfig(drop=self.mavlink_drop, delay_s=self.mavlink_delay_s,
+        return ardusub_faults.FaultConfig(drop=self.mavlink_drop, delay_s=self.mavlink_delay_s,
                            delay_fraction=self.mavlink_delay_fraction, corrupt=self.mavlink_corrupt,
                            cut_at_s=self.link_cut_at_s, cut_for_s=self.link_cut_for_s, seed=self.seed)
 
-    def sonar(self):  # type: ignore[no-untyped-def]
+    def sonar(self) -> sonar_faults.FaultConfig:
         """The Sonar 3D-15 emulator's FaultConfig (sim_shim/sonar3d15/faults.py)."""
-        from dataclasses import replace
-
-        from sim_shim.sonar3d15.faults import FaultConfig
-
-        return replace(FaultConfig.parse(self.sonar_datagrams), dropout_at_s=self.sonar_dropout_at_s,
+        return replace(sonar_faults.FaultConfig.parse(self.sonar_datagrams), dropout_at_s=self.sonar_dropout_at_s,
                        dropout_for_s=self.sonar_dropout_for_s, seed=self.seed)
 
     def any(self) -> bool:

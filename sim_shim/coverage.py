@@ -27,7 +27,7 @@ import numpy as np
 
 from bus import frames
 from bus.bev_grid import DEFAULT_GRID, BevGrid
-from sim_shim.mj import mujoco
+from sim_shim.mujoco_gl import mujoco
 from sim_shim.truth import _yaw_of
 from sim_shim.vehicle_mujoco import ned_to_mj
 from sim_shim.worlds.model import Target, World

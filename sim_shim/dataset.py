@@ -1,4 +1,5 @@
-"""`aquabev sim dataset`: render training data for the perception model, in the format of docs/interfaces.md.
+"""Training data for the perception model (`aquabev sim dataset`: aquabev/sim_dataset.py), in the format of
+docs/interfaces.md.
 
 For each world: three trajectories (lawn-mower, random waypoints, structure-following), each frame's RGB
 (JPEG), depth (.npy, metres along the optical axis, 0 where open water), segmentation (.png class ids), pose,
@@ -8,7 +9,6 @@ Deterministic: the same command line gives the same dataset.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import zlib
@@ -17,11 +17,23 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
+from rich.progress import Progress
 
-from aquabev.errors import UsageError
+from bus.bev_grid import DEFAULT_GRID
+from sim_shim import appearance as look
+from sim_shim import trajectories, truth
+from sim_shim.config import SimConfig
+from sim_shim.simulator import Simulator
+from sim_shim.worlds import STANDARD_WORLDS
 
-DEFAULT_WORLDS = [f"{t}-{s}" for t in "LSOKE" for s in (1, 2)]
+# Renders many worlds elsewhere (injected by the caller, e.g. aquabev/ray_executor.py's render_worlds):
+# (worlds, render_world, its keyword arguments, out, on_world=callback per finished world) -> per world
+# (frames, files) in `worlds` order, the files written under `out`.
+WorldsExecutor = Callable[..., list[tuple[list[dict[str, Any]], list[str]]]]
+
+DEFAULT_WORLDS = STANDARD_WORLDS
 # The paper's scheme over its ten environments s1..s10: train s1 s3 s4 s6 s7 s9, val s2 s8, test s5 s10.
 PAPER_SPLIT = {"train": [0, 2, 3, 5, 6, 8], "val": [1, 7], "test": [4, 9]}
 
@@ -35,75 +47,12 @@ def splits_for(worlds: list[str]) -> dict[str, list[str]]:
     return {"train": worlds[:n_train], "val": worlds[n_train:n_train + n_val], "test": worlds[n_train + n_val:]}
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("dataset", help="render a BEV training dataset from simulated worlds",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", required=True, help="output folder (created; must be empty if it exists)")
-    p.add_argument("--worlds", default=",".join(DEFAULT_WORLDS),
-                   help="comma-separated world ids (default: %(default)s)")
-    p.add_argument("--frames-per-world", type=int, default=300, help="frames per world (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="trajectory and noise seed (default: %(default)s)")
-    p.add_argument("--appearance", choices=["random", "fixed"], default="random",
-                   help="random (default): every frame its own water, light, particles, camera noise, blur, JPEG"
-                        " quality and seabed/structure colours (sim_shim/appearance.py), recorded per frame in the"
-                        " manifest; fixed: the simulator camera's single look (aquabev-v1's)")
-    p.add_argument("--turbidity", type=float, nargs=2, default=(0.0, 1.0), metavar=("LO", "HI"),
-                   help="--appearance random: the part of the Jerlov range to draw the water from, 0 clear ocean"
-                        " .. 1 turbid coastal (default: 0 1; leave a part out to hold a water type out)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--executor", choices=["local", "ray"], default="local",
-                   help="local (default): one world after another here; ray: each world a Ray task of one CPU, its"
-                        " files written here (needs the cluster extra; docs/benchmarks.md)")
-    p.add_argument("--address", default=None, metavar="ADDR",
-                   help="--executor ray: the Ray head's HOST:PORT; default: start a local Ray instance")
-    p.set_defaults(func=run)
-
-
-def run(args: argparse.Namespace) -> int:
-    from sim_shim.worlds import WorldIdError, parse_world_id
-
-    worlds = [w.strip() for w in args.worlds.split(",") if w.strip()]
-    if not worlds:
-        raise UsageError("--worlds: no world ids given")
-    for w in worlds:
-        try:
-            parse_world_id(w)
-        except WorldIdError as e:
-            raise UsageError(f"--worlds: {e}") from None
-    if len(set(worlds)) != len(worlds):
-        raise UsageError("--worlds: a world id is listed twice")
-    lo, hi = args.turbidity
-    if not (0.0 <= lo <= hi <= 1.0):
-        raise UsageError(f"--turbidity: expected 0 <= LO <= HI <= 1, found {lo:g} {hi:g}")
-    if args.frames_per_world < 1:
-        raise UsageError(f"--frames-per-world: must be >= 1, found {args.frames_per_world}")
-    out = Path(args.out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise UsageError(f"--out: {out} exists and is not an empty folder")
-    if args.executor == "ray":
-        from aquabev.ray_executor import require_ray
-
-        require_ray()
-    elif args.address is not None:
-        raise UsageError("--address is for --executor ray")
-    manifest = generate(out, worlds, args.frames_per_world, args.seed, progress=not args.quiet,
-                        executor=args.executor, address=args.address, appearance=args.appearance,
-                        turbidity=(lo, hi))
-    print(f"{len(manifest['frames'])} frames from {len(worlds)} worlds in {out}")
-    return 0
-
-
 def generate(out: Path, worlds: list[str], frames_per_world: int, seed: int = 0,
-             progress: bool = True, executor: str = "local", address: str | None = None,
+             progress: bool = True, executor: WorldsExecutor | None = None,
              appearance: str = "fixed", turbidity: tuple[float, float] = (0.0, 1.0)) -> dict[str, Any]:
-    """Every world's frames under `out`, then the manifest. executor "ray": each world a Ray task (on a local Ray
-    instance, or the cluster at `address`) whose files come back here (aquabev/ray_executor.py); worlds are
+    """Every world's frames under `out`, then the manifest. executor None: one world after another here; else
+    the worlds go to it (e.g. each a Ray task whose files come back here: aquabev/ray_executor.py); worlds are
     independent and seeded by their id, so the dataset is the same either way."""
-    from rich.progress import Progress
-
-    from bus.bev_grid import DEFAULT_GRID
-    from sim_shim.config import SimConfig
-
     out.mkdir(parents=True, exist_ok=True)
     cfg = SimConfig(seed=seed)
     fx, fy, cx, cy = cfg.intrinsics()
@@ -111,19 +60,16 @@ def generate(out: Path, worlds: list[str], frames_per_world: int, seed: int = 0,
     files: list[str] = []
     with Progress(disable=not progress, transient=False) as bar:
         task = bar.add_task("frames", total=len(worlds) * frames_per_world)
-        if executor == "ray":
-            from aquabev import ray_executor
-
+        if executor is not None:
             finished: list[str] = []
 
             def on_world(wid: str) -> None:
                 finished.append(wid)
                 bar.update(task, completed=len(finished) * frames_per_world)
 
-            per_world = ray_executor.render_worlds(worlds, render_world,
-                                                   {"frames_per_world": frames_per_world, "seed": seed,
-                                                    "appearance": appearance, "turbidity": turbidity}, out,
-                                                   address=address, on_world=on_world)
+            per_world = executor(worlds, render_world,
+                                 {"frames_per_world": frames_per_world, "seed": seed,
+                                  "appearance": appearance, "turbidity": turbidity}, out, on_world=on_world)
         else:
             per_world = []
             for i, wid in enumerate(worlds):
@@ -159,13 +105,6 @@ def render_world(out: Path, wid: str, frames_per_world: int, seed: int = 0,
     streams come from (seed, world id), so worlds can be rendered in any order, on any machine. appearance
     "random": each frame's look drawn from its own stream (seed, world, index), recorded in its entry; the
     labels do not depend on it."""
-    import cv2
-
-    from sim_shim import appearance as look
-    from sim_shim import trajectories, truth
-    from sim_shim.config import SimConfig
-    from sim_shim.simulator import Simulator
-
     cfg = SimConfig(seed=seed)
     fx, fy, _cx, _cy = cfg.intrinsics()
     frames: list[dict[str, Any]] = []

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sim_shim.ardusub.autopilot import ArduSubEmulator, EmulatorConfig
 from sim_shim.ardusub.faults import FaultConfig
 from sim_shim.simulator import Simulator
 
@@ -45,8 +46,6 @@ class EmbeddedArduSub:
 
     def __init__(self, sim: Simulator, connections: list[str], faults: FaultConfig | None = None):
         """`faults`: the standalone emulator's fault model (its CLI flags), on simulated time since the first step."""
-        from sim_shim.ardusub.autopilot import ArduSubEmulator, EmulatorConfig
-
         n, e, d, yaw = sim.world.start
         self.model = SimVehicle(sim)
         cfg = EmulatorConfig(start_position=(n, e, d), start_yaw=yaw, faults=faults or FaultConfig())

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aquabev.errors import UsageError
+from bus.errors import UsageError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -21,6 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def check(folder: Path) -> dict[str, float]:
+    # here, not at the top: `aquabev --help` imports register(); the labeller loads when the command runs
     from bus.bev_grid import FIELDS
     from sim_shim.truth import agreement
 

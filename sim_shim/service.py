@@ -16,45 +16,38 @@ from typing import Any
 
 import numpy as np
 
-from bus import messages
+from bus import camera_msgs, messages
+from bus import profile as profile_mod
 from bus.clock import Clock, FollowedClock
 from bus.service import Service
 from bus.session import Bus
 from sim_shim.config import SimConfig, SimFaults
+from sim_shim.embedded_ardusub import EmbeddedArduSub
 from sim_shim.schedule import Schedule
 from sim_shim.simulator import Simulator
+from sim_shim.sonar3d15.emulator import Sonar3D15Emulator
+from sim_shim.sonar3d15.shots import ProviderSource
 from sim_shim.truth import ViewLabeler, view_labels
-from sim_shim.truth_msgs import depth_image, segmentation_image, truth_bev_grid, world_maps_grid
+from sim_shim.truth_messages import depth_image, segmentation_image, truth_bev_grid, world_maps_grid
+from sim_shim.worlds import WorldIdError, parse_world_id
 
 CommandSource = Callable[[int, Simulator], "np.ndarray | None"]  # (sim ns, sim) → 6-axis command, or None
 
 
-def jpeg(rgb: np.ndarray, quality: int) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
-    if not ok:
-        raise RuntimeError("JPEG encoding failed")
-    return buf.tobytes()
-
-
-def compressed_image(stamp_ns: int, data: bytes):  # type: ignore[no-untyped-def]
-    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
-
-    msg = CompressedImage(frame_id="camera", data=data, format="jpeg")
-    msg.timestamp.FromNanoseconds(stamp_ns)
-    return msg
-
-
-def calibration(stamp_ns: int, cfg: SimConfig):  # type: ignore[no-untyped-def]
-    from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
-
+def camera_intrinsics(cfg: SimConfig) -> camera_msgs.Intrinsics:
+    """The rendered camera: [sim] camera_width × camera_height, its intrinsics, no distortion."""
     fx, fy, cx, cy = cfg.intrinsics()
-    msg = CameraCalibration(frame_id="camera", width=cfg.camera_width, height=cfg.camera_height,
-                            distortion_model="plumb_bob", D=[0.0] * 5, K=[fx, 0, cx, 0, fy, cy, 0, 0, 1],
-                            R=[1, 0, 0, 0, 1, 0, 0, 0, 1], P=[fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0])
-    msg.timestamp.FromNanoseconds(stamp_ns)
-    return msg
+    return camera_msgs.Intrinsics(width=cfg.camera_width, height=cfg.camera_height, fx=fx, fy=fy, cx=cx, cy=cy)
+
+
+def camera_image(stamp_ns: int, rgb: np.ndarray, cfg: SimConfig) -> camera_msgs.CompressedImage:
+    """camera/image of a rendered RGB frame (bus/camera_msgs.py, the live camera's builder)."""
+    return camera_msgs.image(rgb, stamp_ns, camera_intrinsics(cfg), cfg.jpeg_quality, order="rgb")
+
+
+def calibration(stamp_ns: int, cfg: SimConfig) -> camera_msgs.CameraCalibration:
+    """camera/calibration of the rendered camera (bus/camera_msgs.py, the live camera's builder)."""
+    return camera_msgs.calibration(camera_intrinsics(cfg), stamp_ns)
 
 
 def fault_summary(f: SimFaults) -> str:
@@ -66,6 +59,8 @@ def fault_summary(f: SimFaults) -> str:
 
 
 class SimService(Service):
+    profile_tables = {"sim": SimConfig}
+
     def __init__(self, bus: Bus | None = None, clock: Clock | None = None, config: Any = None,
                  command_source: CommandSource | None = None, start_ns: int | None = None):
         super().__init__("sim_shim", bus, clock if clock is not None else FollowedClock("manual"), config)
@@ -73,8 +68,6 @@ class SimService(Service):
         self.sim = Simulator(self.cfg, start_ns=start_ns if start_ns is not None else time.time_ns())
         self.autopilot = None
         if command_source is None and self.cfg.autopilot == "ardusub":
-            from sim_shim.embedded_ardusub import EmbeddedArduSub
-
             # [sim.faults]: the standalone emulator's fault model, on simulated time
             self.autopilot = EmbeddedArduSub(self.sim, self.cfg.autopilot_mavlink, self.cfg.faults.mavlink())
             command_source = self.autopilot
@@ -83,9 +76,6 @@ class SimService(Service):
         self._cut = False  # the MAVLink link is cut now ([sim.faults])
         self.sonar_emulator = None
         if self.cfg.sonar_emulator:
-            from sim_shim.sonar3d15.emulator import Sonar3D15Emulator
-            from sim_shim.sonar3d15.shots import ProviderSource
-
             host, _, port = self.cfg.sonar_emulator.rpartition(":")
             rate = self.cfg.sonar_rate_hz
             source = ProviderSource(self.sim.sonar, rate_hz=lambda _mode: rate)
@@ -162,7 +152,7 @@ class SimService(Service):
             if self.cfg.truth_images:  # before camera/image, so a consumer pairing on its stamp has them
                 self.publish("sim/depth", depth_image(t, depth))
                 self.publish("sim/segmentation", segmentation_image(t, self.sim.render_segmentation(reuse_scene=True)))
-            self.publish("camera/image", compressed_image(t, jpeg(rgb, self.cfg.jpeg_quality)))
+            self.publish("camera/image", camera_image(t, rgb, self.cfg))
             if self.labeler is not None:
                 self.publish_truth_bev(t)
             self.sim.update_coverage()
@@ -214,7 +204,8 @@ class SimService(Service):
         since = sent = time.monotonic()
         self.publish("sim/sync", req)
         while self._pose_stamp < t and not self._stop.is_set():
-            super().spin_once(0.002)
+            super().spin_once(0.02)  # wakes as soon as the pose's answer is in the inbox; the timeout only paces
+            # the resend and timeout checks below (it was 2 ms: 500 idle wake-ups a second of waiting)
             if time.monotonic() - sent > 0.5:  # again: a vehicle that has just subscribed missed it
                 sent = time.monotonic()
                 self.publish("sim/sync", req)
@@ -249,7 +240,7 @@ class SimService(Service):
         if self._vehicle_packets is not None and not self._awaiting:
             self.take_vehicle_packets()
         if self._awaiting:
-            super().spin_once(0.002)  # the answers come in through the inbox
+            super().spin_once(0.02)  # the answers come in through the inbox and wake it at once (see pre_frame)
             if self._awaiting and time.monotonic() - self._await_since > self.cfg.sync_timeout_s:
                 self.count("sync_timeouts")
                 if "vehicle" in self._awaiting and self.vehicle_sync:
@@ -280,11 +271,8 @@ def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None)
     args = ap.parse_args(sys.argv[1:] if bus is None else [])
     import msgspec
 
-    from aquabev import profile as profile_mod
-    from sim_shim.worlds import WorldIdError, parse_world_id
-
     try:
-        prof = config if config is not None else profile_mod.load(args.profile)
+        prof = config if config is not None else profile_mod.load(args.profile, SimService.profile_tables)
         sim_cfg = getattr(prof, "sim", None) or SimConfig()
         over: dict[str, Any] = {}
         if args.world:

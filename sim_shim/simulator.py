@@ -16,7 +16,7 @@ from sim_shim import camera as cam_mod
 from sim_shim import sonar_rays, truth
 from sim_shim.config import SimConfig
 from sim_shim.coverage import CoverageTracker
-from sim_shim.mj import mujoco
+from sim_shim.mujoco_gl import mujoco
 from sim_shim.vehicle_mujoco import MuJoCoVehicle, mj_to_ned
 from sim_shim.worlds import World, make_world
 from sim_shim.worlds.mjcf import SEG_STRUCTURE, seg_class_of_name, world_mjcf

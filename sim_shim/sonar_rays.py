@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim_shim.mj import mujoco
+from sim_shim.mujoco_gl import mujoco
 from sim_shim.vehicle_mujoco import ned_to_mj
 
 WIDTH, HEIGHT = 256, 64
@@ -60,11 +60,23 @@ def ray_directions(mode: SonarMode) -> np.ndarray:
     return out
 
 
+_NED_TO_MJ = np.array([1.0, -1.0, -1.0])
+
+
+@functools.lru_cache(maxsize=4)
+def _flat_directions(mode: SonarMode) -> np.ndarray:
+    """ray_directions(mode) as one contiguous (16384, 3) array (read-only)."""
+    out = np.ascontiguousarray(ray_directions(mode).reshape(-1, 3))
+    out.flags.writeable = False
+    return out
+
+
 def cast(model: mujoco.MjModel, data: mujoco.MjData, origin_ned: np.ndarray, r_sonar_to_ned: np.ndarray,
          mode: SonarMode, rng: np.random.Generator, stamp_ns: int, exclude_body: int = -1,
          dropout: float = 0.03) -> SonarImage:
-    dirs = ray_directions(mode).reshape(-1, 3) @ r_sonar_to_ned.T
-    vec = np.ascontiguousarray(ned_to_mj(dirs).ravel())
+    # the rays in MuJoCo's frame in one product: ned_to_mj (a sign flip of columns 1 and 2, exact) folded into the
+    # rotation, so the same numbers as rotating to NED and flipping after
+    vec = (_flat_directions(mode) @ (r_sonar_to_ned.T * _NED_TO_MJ)).ravel()
     n = WIDTH * HEIGHT
     geomid = np.full(n, -1, np.int32)
     dist = np.full(n, -1.0)

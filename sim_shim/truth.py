@@ -26,7 +26,7 @@ import numpy as np
 
 from bus import frames, messages
 from bus.bev_grid import DEFAULT_GRID, FIELDS, BevGrid
-from sim_shim.mj import mujoco
+from sim_shim.mujoco_gl import mujoco
 from sim_shim.vehicle_mujoco import mj_to_ned, ned_to_mj
 from sim_shim.worlds.mjcf import SEG_SEABED, SEG_STRUCTURE, SEG_TARGET, seg_class_of_name
 from sim_shim.worlds.model import World

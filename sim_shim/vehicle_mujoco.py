@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim_shim.mj import mujoco
+from sim_shim.mujoco_gl import mujoco
 
 MASS_KG = 13.5
 INERTIA = (0.26, 0.23, 0.37)
@@ -163,6 +163,14 @@ class MuJoCoVehicle:
         self._alloc_flu = THRUST_MAX_N * allocation_matrix() * np.array([1, -1, -1, 1, -1, -1])[:, None]  # FRD→FLU
         self.act_state = np.array([int(model.actuator_actadr[a]) for a in self.act])  # the filtered thrust
         model.dof_armature[self.vadr:self.vadr + 6] = (ADDED_MASS_XY, ADDED_MASS_XY, ADDED_MASS_Z, *[ADDED_INERTIA] * 3)
+        # views into MjData's own buffers, made once: each physics step reads and writes through them instead of
+        # looking the arrays up again (the same memory, so the same numbers)
+        self._rot = data.xmat[self.body].reshape(3, 3)  # body FLU → world NWU
+        self._xpos = data.xpos[self.body]
+        self._v = data.qvel[self.vadr:self.vadr + 3]
+        self._w = data.qvel[self.vadr + 3:self.vadr + 6]
+        self._frc = data.xfrc_applied[self.body, :3]
+        self._trq = data.xfrc_applied[self.body, 3:]
 
     # --- the VehicleModel interface ------------------------------------------------------------
     def reset(self, position_ned: tuple[float, float, float], yaw: float) -> None:
@@ -196,23 +204,22 @@ class MuJoCoVehicle:
     def _apply_hydrodynamics(self) -> None:
         """Damping in the body frame and buoyancy at the centre of buoyancy, as forces on the body. Written out
         (no np.cross/concatenate) because it runs every physics step: the same arithmetic, a third of the time."""
-        d = self.data
-        rot = d.xmat[self.body].reshape(3, 3)  # body FLU → world NWU
-        v_body = rot.T @ d.qvel[self.vadr:self.vadr + 3]
-        w_body = d.qvel[self.vadr + 3:self.vadr + 6]
+        rot = self._rot  # body FLU → world NWU (a view of d.xmat)
+        v_body = rot.T @ self._v
+        w_body = self._w
         tau_v = -(_LIN_V + _QUAD_V * np.abs(v_body)) * v_body  # diagonal: the same in FLU and FRD
         tau_w = -(_LIN_W + _QUAD_W * np.abs(w_body)) * w_body
         f = rot @ tau_v
         m = rot @ tau_w
         buoy = _F_BUOY
-        z = d.xpos[self.body, 2]  # NWU: up; the surface is z = 0
+        z = self._xpos[2]  # NWU: up; the surface is z = 0
         if z > -SURFACE_BAND_M:
             buoy *= self._surface(rot, z, f, m)
         f[2] += buoy  # buoyancy up (NWU z)
         m[0] += rot[1, 2] * COB_ABOVE_COM_M * buoy  # r_cob × (0, 0, F), r_cob = rot · (0, 0, COB)
         m[1] -= rot[0, 2] * COB_ABOVE_COM_M * buoy
-        d.xfrc_applied[self.body, :3] = f
-        d.xfrc_applied[self.body, 3:] = m
+        self._frc[:] = f
+        self._trq[:] = m
 
     def _surface(self, rot: np.ndarray, z: float, f: np.ndarray, m: np.ndarray) -> float:
         """Near the surface: takes from the wrench (f, m; world, in place) the thrust of each thruster's dry part

@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 
+from bus import profile as profile_mod
+from bus.session import BusError
+from sonar_driver.service import SonarDriver, main
+
 
 def cli(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
@@ -15,12 +19,8 @@ def cli(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--profile", help="profile name or path (default: $AQUABEV_PROFILE, else sim)")
     args = ap.parse_args(argv)
-    from aquabev import profile as profile_mod
-    from bus.session import BusError
-    from sonar_driver.service import main
-
     try:
-        prof = profile_mod.load(args.profile)
+        prof = profile_mod.load(args.profile, SonarDriver.profile_tables)
         return main(config=prof)
     except profile_mod.ProfileError as e:
         print(f"sonar_driver: profile error: {e}", file=sys.stderr)

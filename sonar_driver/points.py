@@ -50,9 +50,12 @@ def to_points(
     h, w = ranges.shape
     flat = ranges.reshape(-1)
     idx = np.flatnonzero(flat)
-    r = flat[idx].astype(np.float64) * scale_m
+    r = flat[idx].astype(np.float64)
+    r *= scale_m
     out = np.empty((idx.size, len(FIELDS)), dtype=np.float32)
-    out[:, :3] = directions(w, h, float(fov_h_deg), float(fov_v_deg))[idx] * r[:, None]
+    xyz = np.take(directions(w, h, float(fov_h_deg), float(fov_v_deg)), idx, axis=0)
+    xyz *= r[:, None]  # in place: the same float64 products as d[idx] * r, one array fewer per image
+    out[:, :3] = xyz
     out[:, 3] = r
     if strength is not None and strength.shape == ranges.shape:
         out[:, 4] = strength_linear(strength.reshape(-1)[idx])

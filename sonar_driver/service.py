@@ -18,12 +18,13 @@ from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 
 from bus import frames, messages
+from bus import profile as profile_mod
 from bus.clock import Clock
 from bus.service import RateMeter, Service
 from bus.session import Bus
 from sonar_driver.config import SonarConfig
-from sonar_driver.core import SonarCore
 from sonar_driver.http_client import SonarHttp, SonarHttpError
+from sonar_driver.range_messages import SonarCore
 from sonar_driver.receiver import Receiver, describe
 
 NAME = "sonar_driver"
@@ -41,10 +42,10 @@ def mount_transform(cfg: SonarConfig, stamp_ns: int) -> FrameTransforms:
 
 
 class SonarDriver(Service):
-    def __init__(self, bus: Bus | None = None, clock: Clock | None = None, config: Any = None):
-        from aquabev import profile as profile_mod
+    profile_tables = {"sonar": SonarConfig}
 
-        prof = config if config is not None else profile_mod.load()
+    def __init__(self, bus: Bus | None = None, clock: Clock | None = None, config: Any = None):
+        prof = config if config is not None else profile_mod.load(None, self.profile_tables)
         cfg = getattr(prof, "sonar", None)
         if cfg is None:
             raise ValueError(f"profile {prof.name!r} has no [sonar] table")

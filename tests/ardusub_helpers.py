@@ -24,7 +24,7 @@ def vehicle_config(port: int, **kw: Any):  # type: ignore[no-untyped-def]
 
 
 def profile_with(vcfg: Any):  # type: ignore[no-untyped-def]
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
 
     return msgspec.structs.replace(profile_mod.load("sim"), vehicle=vcfg, processes=[])
 

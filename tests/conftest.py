@@ -87,7 +87,7 @@ def router(endpoint: str) -> Iterator[str]:
 
 @pytest.fixture
 def profile(router: str):  # type: ignore[no-untyped-def]
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
 
     return profile_mod.load("sim")
 

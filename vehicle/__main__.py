@@ -6,6 +6,8 @@ import argparse
 import os
 import sys
 
+from vehicle.service import main
+
 
 def cli(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
@@ -19,8 +21,6 @@ def cli(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.profile:
         os.environ["AQUABEV_PROFILE"] = args.profile
-    from vehicle.service import main
-
     return main()
 
 

@@ -17,6 +17,7 @@ from typing import ClassVar
 
 import msgspec
 
+from bus.errors import ProfileError
 from bus.limits import Range, check_ranges, finite_points, polygon_area
 from vehicle import connection, signing
 
@@ -40,6 +41,11 @@ class SafetyConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     max_speed_v_m_s: float = 0.3
     max_yaw_rate_rad_s: float = 0.6
     velocity_lookahead_s: float = 1.0  # velocity setpoints may not aim out of the fence within this time
+    # A mission velocity goes to the autopilot as a position target this far ahead of the vehicle (1 / the
+    # autopilot's horizontal position gain), and a yaw rate as a heading this far ahead (docs/vehicle.md).
+    carrot_lead_s: float = 1.0 / 3.0
+    carrot_lead_v_s: float = 1.25  # the same for depth (1 / the vertical position gain)
+    yaw_lead_s: float = 1.0 / 1.5
     setpoint_timeout_s: float = 1.0  # a silent mission (no fresh setpoint) triggers hold after this
     surface_after_s: float = 15.0  # from the start of silence or link loss to SURFACE
     disarm_after_s: float = 60.0  # ... to DISARM
@@ -54,6 +60,9 @@ class SafetyConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
         "max_speed_v_m_s": (0.0, 1.5, True, "m/s"),
         "max_yaw_rate_rad_s": (0.0, math.pi, True, "rad/s"),
         "velocity_lookahead_s": (0.0, 10.0, True, "s"),
+        "carrot_lead_s": (0.0, 5.0, True, "s"),
+        "carrot_lead_v_s": (0.0, 5.0, True, "s"),
+        "yaw_lead_s": (0.0, 5.0, True, "s"),
         "setpoint_timeout_s": (0.0, 10.0, True, "s"),
         "surface_after_s": (0.0, 600.0, False, "s"),
         "disarm_after_s": (0.0, 3600.0, False, "s"),
@@ -225,6 +234,7 @@ class VehicleConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
         if not (math.isfinite(self.inject_delay_s) and 0 <= self.inject_delay_s <= 10):
             raise ValueError(f"inject_delay_s: expected 0-10 s, found {self.inject_delay_s}")
         check_ranges(self, self.RANGES)
+        # not at the top: vehicle/telemetry.py imports this module
         from vehicle.telemetry import MESSAGE_IDS
 
         for name, hz in self.message_rates_hz.items():
@@ -234,3 +244,39 @@ class VehicleConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
                 raise ValueError(f"message_rates_hz: {name}: expected a rate >= 0, found {hz}")
             if hz > MAX_MESSAGE_RATE_HZ:
                 raise ValueError(f"message_rates_hz: {name}: expected at most {MAX_MESSAGE_RATE_HZ:g} Hz, found {hz}")
+
+
+def is_hardware(cfg: VehicleConfig, has_site: bool = False) -> bool:
+    """A profile that flies a real vehicle: it has a site ([preflight]) or its MAVLink link leaves this
+    machine (a serial device, or a network address that is not loopback)."""
+    if has_site:
+        return True
+    conn = connection.parse(cfg.connection, cfg.baud)
+    if conn.kind == "serial":
+        return True
+    host = conn.text.split(":")[1].strip("[]")
+    return not (host == "localhost" or host.startswith("127.") or host == "::1")
+
+
+def check_hardware_safety(cfg: VehicleConfig, written: object, has_site: bool, source: str) -> None:
+    """A hardware profile writes its own `[vehicle.safety]` fence and depth band (`written`: the table as
+    in the file): the defaults (a ±20 m box, 0-5 m) are the simulator's. ProfileError naming the key.
+    The site's bounds on them (a pool's radius and depth) are checked with the whole profile
+    (aquabev/stack.py check_site); this part the vehicle checks on its own table."""
+    if not is_hardware(cfg, has_site):
+        return
+    if not isinstance(written, dict):
+        raise ProfileError(
+            f"{source}: key vehicle.safety: a hardware profile (connection {cfg.connection!r}) must set its own"
+            " [vehicle.safety] (geofence and depth band); the defaults are the simulator's ±20 m, 0-5 m"
+        )
+    if not (written.get("geofence_polygon") or "geofence_box" in written):
+        raise ProfileError(
+            f"{source}: key vehicle.safety.geofence_box: a hardware profile must set its geofence"
+            " (geofence_polygon or geofence_box), not the simulator's default ±20 m box"
+        )
+    if "depth_max_m" not in written:
+        raise ProfileError(
+            f"{source}: key vehicle.safety.depth_max_m: a hardware profile must set its depth band,"
+            " not the simulator's default 0-5 m"
+        )

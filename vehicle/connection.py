@@ -13,6 +13,9 @@ from dataclasses import dataclass
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")  # extension fields from the first packet (before mavutil import)
+# ArduSub speaks ardupilotmega, the dialect every module here imports; mavutil would otherwise load its "all"
+# dialect at import (2.6 MB of generated Python: ~0.1 s of CPU with its bytecode cached, ~0.8 s without)
+os.environ.setdefault("MAVLINK_DIALECT", "ardupilotmega")
 
 _NET = re.compile(
     r"^(udpin|udpout|udp|udpbcast|tcp|tcpin):(?P<host>[A-Za-z0-9_.\-]+|\[[0-9a-fA-F:]+\]):(?P<port>\d{1,5})$"

@@ -1,4 +1,4 @@
-"""Pose EKF (filterpy): position and velocity in the world frame (NED) and yaw → `NavState`.
+"""Pose EKF: position and velocity in the world frame (NED) and yaw → `NavState`.
 
 State x = [n, e, d, vn, ve, vd, yaw], constant-velocity process with white-acceleration noise. Inputs:
 attitude yaw, depth, DVL velocity (body FRD, rotated by the estimated yaw), LOCAL_POSITION_NED when
@@ -7,6 +7,10 @@ Mahalanobis distance (chi-square quantile of its size) and rejections are counte
 rejected N times in its last 2N (divergence), that part of the state is re-initialised from it. The pose
 is marked invalid, with a reason, when depth or yaw is missing for longer than their timeouts, the
 horizontal uncertainty is too large, or the state is not finite. Pure: each call carries its own time.
+
+The filter is numpy alone: the prediction is filterpy's KalmanFilter.predict (the same dot products in the
+same order, so the same bits) and the chi-square gates come from `chi2_quantile`, so starting the vehicle
+imports neither filterpy nor scipy (about 1.5 s of CPU at every start, issue #13).
 """
 
 from __future__ import annotations
@@ -15,8 +19,6 @@ import math
 from collections import deque
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
-from scipy.stats import chi2
 
 from bus.frames import quat_from_euler, wrap_angle
 from bus.messages import NavState
@@ -36,11 +38,61 @@ VELOCITY_BOUND_M_S = 20.0
 YAW_RATE_BOUND_RAD_S = 50.0
 
 
+def _chi2_sf(x: float, k: int) -> float:
+    """P(X > x) for a chi-square X of k = 1, 2 or 3 degrees of freedom (closed forms)."""
+    h = x / 2
+    if k == 2:
+        return math.exp(-h)
+    tail = math.erfc(math.sqrt(h))
+    return tail if k == 1 else tail + math.sqrt(4 * h / math.pi) * math.exp(-h)
+
+
+def _chi2_pdf(x: float, k: int) -> float:
+    return x ** (k / 2 - 1) * math.exp(-x / 2) / (2 ** (k / 2) * math.gamma(k / 2))
+
+
+def chi2_quantile(p: float, k: int) -> float:
+    """The p-quantile of a chi-square of k = 1, 2 or 3 degrees of freedom (scipy.stats.chi2.ppf to a few
+    ulps, tests/vehicle/test_vehicle_ekf.py): Newton on the upper tail, kept inside a shrinking bracket."""
+    if k not in (1, 2, 3) or not 0.0 < p < 1.0:
+        raise ValueError(f"chi2_quantile: p in (0, 1) and k in 1..3, got p={p}, k={k}")
+    q = 1.0 - p
+    if k == 2:
+        return -2.0 * math.log(q)
+    lo, hi = 0.0, -2.0 * math.log(q) + 2.0 * k  # sf(lo) = 1 > q > sf(hi)
+    x = 0.5 * (lo + hi)
+    for _ in range(200):
+        f = _chi2_sf(x, k) - q
+        if f > 0:
+            lo = x
+        else:
+            hi = x
+        nx = x + f / _chi2_pdf(x, k)
+        if not lo < nx < hi:
+            nx = 0.5 * (lo + hi)
+        if abs(nx - x) <= 2e-16 * x:
+            return nx
+        x = nx
+    return x
+
+
+class _Filter:
+    """The state and covariance, and filterpy's KalmanFilter.predict without the copies nobody reads."""
+
+    def __init__(self, dim_x: int):
+        self.x = np.zeros((dim_x, 1))
+        self.P = np.eye(dim_x)
+
+    def predict(self, F: np.ndarray, Q: np.ndarray) -> None:
+        self.x = np.dot(F, self.x)
+        self.P = np.dot(np.dot(F, self.P), F.T) + Q  # filterpy scales by alpha² = 1.0: exact, left out
+
+
 class PoseEkf:
     def __init__(self, cfg: EkfConfig):
         self.cfg = cfg
-        self.kf = KalmanFilter(dim_x=7, dim_z=1)
-        self._gates = {k: float(chi2.ppf(cfg.gate_probability, k)) for k in (1, 2, 3)}
+        self.kf = _Filter(7)
+        self._gates = {k: chi2_quantile(cfg.gate_probability, k) for k in (1, 2, 3)}
         self.accepted: dict[str, int] = {}
         self.yaw_rate = 0.0  # rad/s, from the last attitude: the yaw's process input
         self.rejected: dict[str, int] = {}

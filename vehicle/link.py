@@ -20,6 +20,12 @@ Synchronous simulation (`[vehicle].sync`, docs/architecture.md): the link thread
 would send (heartbeat, rates, MANUAL_CONTROL, the setpoint, commands and their retries) goes out when the
 service calls `flush()` once per camera frame, after the mission's setpoint for that frame, and the answer is
 how many packets the link has sent in all, so the simulator can take exactly those before it steps on.
+
+The autopilot's state (armed, mode, system status, heartbeat time, status texts) is one record,
+`Link.state` (vehicle/autopilot_state.py), fed on this thread as each message comes off the wire and before the
+message is queued in `inbox` for the service; the service's telemetry decoder and safety read the same record.
+A message that finds `inbox` full is dropped and counted in `state.dropped` (the service's health shows it as
+`mavlink_inbox_dropped`). Protocol numbers are pymavlink's enums; ArduSub's modes are vehicle/modes.py.
 """
 
 from __future__ import annotations
@@ -32,35 +38,47 @@ import time
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from bus.clock import Clock
 from vehicle import connection, modes, signing
+from vehicle.autopilot_state import AutopilotState
 from vehicle.config import VehicleConfig
+from vehicle.telemetry import MESSAGE_IDS
 
-CMD_ARM, CMD_SET_MODE, CMD_INTERVAL, CMD_REQUEST_MSG = 400, 176, 511, 512
-SET_MODE_MSG_ID = 11  # ArduSub acks the SET_MODE message with command = 11
-RESULTS = {
-    0: "ACCEPTED",
-    1: "TEMPORARILY_REJECTED",
-    2: "DENIED",
-    3: "UNSUPPORTED",
-    4: "FAILED",
-    5: "IN_PROGRESS",
-    6: "CANCELLED",
-    7: "COMMAND_LONG_ONLY",
-    8: "COMMAND_INT_ONLY",
-    9: "UNSUPPORTED_MAV_FRAME",
+CMD_ARM, CMD_SET_MODE = mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_CMD_DO_SET_MODE
+CMD_INTERVAL, CMD_REQUEST_MSG = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_REQUEST_MESSAGE
+SET_MODE_MSG_ID = mavlink.MAVLINK_MSG_ID_SET_MODE  # ArduSub acks the SET_MODE message with command = 11
+FORCE_MAGIC = 21196.0  # MAV_CMD_COMPONENT_ARM_DISARM param2: arm/disarm whatever the checks say (no enum)
+# MAV_RESULT names; pymavlink 2.4's dialect lacks CANCELLED (6) and UNSUPPORTED_MAV_FRAME (9)
+RESULTS: dict[int, str] = {
+    **{6: "CANCELLED", 9: "UNSUPPORTED_MAV_FRAME"},
+    **{k: e.name.removeprefix("MAV_RESULT_") for k, e in mavlink.enums["MAV_RESULT"].items()
+       if not e.name.endswith("_ENUM_END")},
 }
-ACCEPTED, TEMP_REJECTED, UNSUPPORTED, IN_PROGRESS = 0, 1, 3, 5
-MAV_FRAME_LOCAL_NED = 1
-MASK_POS_YAW = 0x9F8  # position + yaw (velocity, acceleration, yaw rate ignored)
-MASK_POS = 0xDF8
-MASK_VEL_YAW = 0x9C7
-MASK_VEL_YAW_RATE = 0x5C7
-MASK_VEL = 0xDC7
-MASK_POS_VEL_YAW = 0x9C0
+ACCEPTED, TEMP_REJECTED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+UNSUPPORTED, IN_PROGRESS = mavlink.MAV_RESULT_UNSUPPORTED, mavlink.MAV_RESULT_IN_PROGRESS
+MAV_FRAME_LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
+# SET_POSITION_TARGET type masks: the fields ArduSub is to ignore
+_IGNORE_POS = (mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
+               | mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE)
+_IGNORE_VEL = (mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
+               | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE)
+_IGNORE_ACC = (mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+               | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE)
+_IGNORE_YAW = mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+_IGNORE_YAW_RATE = mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+MASK_POS_YAW = _IGNORE_VEL | _IGNORE_ACC | _IGNORE_YAW_RATE  # 0x9F8: position + yaw
+MASK_POS = MASK_POS_YAW | _IGNORE_YAW  # 0xDF8
+MASK_VEL_YAW = _IGNORE_POS | _IGNORE_ACC | _IGNORE_YAW_RATE  # 0x9C7
+MASK_VEL_YAW_RATE = _IGNORE_POS | _IGNORE_ACC | _IGNORE_YAW  # 0x5C7
+MASK_VEL = MASK_VEL_YAW | _IGNORE_YAW  # 0xDC7
+MASK_POS_VEL_YAW = _IGNORE_ACC | _IGNORE_YAW_RATE  # 0x9C0
+MASK_POS_VEL = MASK_POS_VEL_YAW | _IGNORE_YAW  # 0xDC0
+INBOX_SIZE = 5000  # messages waiting for the service; more are dropped and counted
 DATAGRAM_KINDS = frozenset({"udpin", "udpout", "udp", "udpbcast"})  # pymavlink's mavudp: one read, one datagram
 
 
@@ -80,7 +98,7 @@ class WireSetpoint:
 
     def type_mask(self) -> int:
         if self.position is not None and self.velocity is not None:
-            return MASK_POS_VEL_YAW if self.yaw is not None else 0xDC0
+            return MASK_POS_VEL_YAW if self.yaw is not None else MASK_POS_VEL
         if self.position is not None:
             return MASK_POS_YAW if self.yaw is not None else MASK_POS
         if self.yaw_rate is not None:
@@ -110,25 +128,16 @@ class LinkEvent:
     text: str = ""
 
 
-@dataclass
-class _HB:
-    armed: bool | None = None
-    mode: int | None = None
-    stamp_ns: int | None = None
-    last_text: tuple[float, str] = (0.0, "")
-    texts: deque[str] = field(default_factory=lambda: deque(maxlen=20))
-
-
 class Link:
-    def __init__(self, cfg: VehicleConfig, clock: Clock):
+    def __init__(self, cfg: VehicleConfig, clock: Clock, inbox_size: int = INBOX_SIZE):
         self.cfg = cfg
         self.clock = clock
         self.conn_spec = connection.parse(cfg.connection, cfg.baud)
         self.conn: Any = None
-        self.inbox: queue.Queue[tuple[Any, int]] = queue.Queue(maxsize=5000)
+        self.inbox: queue.Queue[tuple[Any, int]] = queue.Queue(maxsize=inbox_size)
         self.events: queue.Queue[LinkEvent] = queue.Queue()
         self.up = False
-        self.hb = _HB()
+        self.state = AutopilotState(target=(cfg.target_system, cfg.target_component))
         self.sent: dict[str, int] = {}
         self._commands: deque[_Command] = deque()
         self._active: _Command | None = None
@@ -257,18 +266,18 @@ class Link:
     def arm(self, force: bool = False) -> Future[str]:
         return self.command(
             CMD_ARM,
-            [1.0, 21196.0 if force else 0.0],
+            [1.0, FORCE_MAGIC if force else 0.0],
             "arm",
-            confirm=lambda lk: lk.hb.armed is True,
+            confirm=lambda lk: lk.state.armed is True,
             urgent=True,
         )
 
     def disarm(self, force: bool = False) -> Future[str]:
         return self.command(
             CMD_ARM,
-            [0.0, 21196.0 if force else 0.0],
+            [0.0, FORCE_MAGIC if force else 0.0],
             "disarm",
-            confirm=lambda lk: lk.hb.armed is False,
+            confirm=lambda lk: lk.state.armed is False,
             urgent=True,
         )
 
@@ -278,7 +287,7 @@ class Link:
             CMD_SET_MODE,
             [float(modes.CUSTOM_MODE_ENABLED), float(number)],
             f"mode {modes.name_of(number)}",
-            confirm=lambda lk: lk.hb.mode == number,
+            confirm=lambda lk: lk.state.mode == number,
             urgent=True,
         )
 
@@ -377,32 +386,31 @@ class Link:
     def _on_signature_reject(self, _msg_id: int) -> None:
         self.signature_rejected += 1
 
+    @property
+    def hb(self) -> AutopilotState:
+        """The autopilot state record (the name the tests and tools knew it by)."""
+        return self.state
+
     def _on_message(self, msg: Any) -> None:
         if signing.is_signature_reject(msg):
             return  # refused for its signature: counted by the parser's callback, never acted on
         now = self.clock.now_ns()
         typ = msg.get_type()
-        if typ != "BAD_DATA" and (msg.get_srcSystem(), msg.get_srcComponent()) == (
-            self.cfg.target_system,
-            self.cfg.target_component,
-        ):
-            if typ == "HEARTBEAT" and msg.type == modes.MAV_TYPE_SUBMARINE:
-                self.hb.armed = bool(msg.base_mode & modes.SAFETY_ARMED)
-                self.hb.mode = int(msg.custom_mode)
-                self.hb.stamp_ns = now or None  # a followed clock before its first tick: no time to judge it by
-                if not self.up:
-                    self.up = True
-                    self.events.put(LinkEvent("up", now))
-                    self._next.pop("rates", None)  # request rates at once on (re)connect
-            elif typ == "COMMAND_ACK":
-                self._on_ack(msg)
-            elif typ == "STATUSTEXT":
-                text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
-                self.hb.last_text = (time.monotonic(), text.rstrip("\x00"))
+        heartbeats = self.state.heartbeats
+        events = self.state.feed(msg, now)
+        if events is not None:
+            if self.state.heartbeats != heartbeats and not self.up:
+                self.up = True
+                self.events.put(LinkEvent("up", now))
+                self._next.pop("rates", None)  # request rates at once on (re)connect
+            for ev in events:
+                self.events.put(LinkEvent("autopilot", now, ev))
+        elif typ == "COMMAND_ACK" and self.state.ours(msg):
+            self._on_ack(msg)
         try:
             self.inbox.put_nowait((msg, now))
         except queue.Full:
-            pass
+            self.state.dropped += 1
 
     def _due(self, name: str, period_s: float, now: int) -> bool:
         nxt = self._next.get(name)
@@ -423,14 +431,16 @@ class Link:
         signing.advance(mav)
         if self._due("heartbeat", self.cfg.heartbeat_period_s, now):
             gcs = self.cfg.source_system == 255
-            mav.heartbeat_send(6 if gcs else 18, 8, 0, 0, 4)  # GCS or ONBOARD_CONTROLLER, autopilot INVALID
+            mav.heartbeat_send(
+                mavlink.MAV_TYPE_GCS if gcs else mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE,
+            )
             self.sent["HEARTBEAT"] = self.sent.get("HEARTBEAT", 0) + 1
-        if self.up and self.hb.stamp_ns is not None and now - self.hb.stamp_ns > self.cfg.link_timeout_s * 1e9:
+        hb_ns = self.state.heartbeat_ns
+        if self.up and hb_ns is not None and now - hb_ns > self.cfg.link_timeout_s * 1e9:
             self.up = False
             self.events.put(LinkEvent("lost", now, f"no autopilot heartbeat for {self.cfg.link_timeout_s:g} s"))
         if self.up and self._due("rates", self.cfg.rate_request_period_s, now):
-            from vehicle.telemetry import MESSAGE_IDS
-
             for name, hz in self.cfg.message_rates_hz.items():
                 self.set_message_interval(MESSAGE_IDS[name], hz)
             for p in ("BARO2_GND_PRESS", "BARO_SPEC_GRAV"):
@@ -441,7 +451,7 @@ class Link:
         sp = self._setpoint
         if (
             sp is not None
-            and self.hb.mode == modes.BY_NAME["GUIDED"].number
+            and self.state.mode == modes.GUIDED
             and (self._setpoint_dirty or self._due("setpoint", self.cfg.setpoint_period_s, now))
         ):
             self._setpoint_dirty = False
@@ -531,7 +541,7 @@ class Link:
             self._send_command(c)
             return
         if res != ACCEPTED:
-            t, text = self.hb.last_text
+            t, text = self.state.last_text
             why = f": {text}" if text and time.monotonic() - t < 2.0 else ""
             self._finish(c, None, f"{c.label} refused by the autopilot ({RESULTS.get(res, res)}){why}")
             return

@@ -8,6 +8,9 @@ in speed and may not aim out of the fence within `velocity_lookahead_s`. In a fe
 both are also pulled back to where the straight line from the vehicle first leaves the fence. Anything
 non-finite is dropped.
 Without a valid pose only position targets pass (the fence cannot be enforced on a velocity).
+What goes on the wire is always a position target (`position_target`): a velocity becomes a short carrot
+ahead of the vehicle, a yaw rate a heading just ahead, because ArduSub holds a position target when the
+stream stops and keeps flying a velocity target for 3 s (docs/vehicle.md, docs/hardening.md).
 
 States: IDLE (no mission in control), ACTIVE (streaming the mission's setpoints), HOLD, SURFACE, DISARM.
 HOLD from a silent mission or a lost link clears when both recover; operator HOLD, SURFACE and DISARM
@@ -28,6 +31,7 @@ IDLE, ACTIVE, HOLD, SURFACE, DISARM = "IDLE", "ACTIVE", "HOLD", "SURFACE", "DISA
 
 
 MAX_COORD_M = 1e6
+MAX_UPDATE_S = 0.5  # a longer gap between two mission setpoints is a pause, not the stream's rate
 
 
 def _finite(v: tuple[float, ...] | None) -> bool:
@@ -150,6 +154,35 @@ def clamp_setpoint(
     return None
 
 
+def position_target(
+    wire: WireSetpoint,
+    here: Vec3,
+    yaw_now: float | None,
+    cfg: SafetyConfig,
+    poly: list[tuple[float, float]],
+    update_s: float = 0.0,
+) -> WireSetpoint:
+    """A clamped velocity setpoint as the position (and heading) target that flies it: a carrot
+    `v · (carrot_lead_s + update_s / 2)` ahead of the vehicle (depth: `carrot_lead_v_s`), and a yaw rate as
+    a heading `yaw_lead_s` ahead. The autopilot's position loop turns the carrot back into the velocity
+    (1 / carrot_lead_s is its gain; half the interval between two carrots makes up for the vehicle catching
+    up with each one). Unlike a velocity target, which ArduSub keeps flying for 3 s when the stream stops
+    (GUIDED_VEL_TIMEOUT), a position target is held where it is: when the link is cut the vehicle stops
+    within a carrot's distance of where it was. Position targets pass unchanged."""
+    if wire.velocity is None:
+        return wire
+    v = wire.velocity
+    T = cfg.carrot_lead_s + max(0.0, update_s) / 2
+    aim = (here[0] + v[0] * T, here[1] + v[1] * T, here[2] + v[2] * cfg.carrot_lead_v_s)
+    aim = inside_path(here, clamp_position(aim, cfg, poly), poly)
+    yaw = wire.yaw
+    if wire.yaw_rate is not None and yaw_now is not None and math.isfinite(yaw_now):
+        yaw = (yaw_now + wire.yaw_rate * cfg.yaw_lead_s + math.pi) % (2 * math.pi) - math.pi
+    elif yaw is None and yaw_now is not None and math.isfinite(yaw_now):
+        yaw = (yaw_now + math.pi) % (2 * math.pi) - math.pi  # hold the heading (no yaw rate without a timeout)
+    return WireSetpoint(position=aim, yaw=yaw, stamp_ns=wire.stamp_ns)
+
+
 def _carrot(here: Vec3, target: Vec3, cfg: SafetyConfig, poly: list[tuple[float, float]]) -> Vec3:
     T = cfg.velocity_lookahead_s
     dn, de, dd = target[0] - here[0], target[1] - here[1], target[2] - here[2]
@@ -166,6 +199,7 @@ class Decision:
     state: str
     reason: str
     setpoint: WireSetpoint | None = None  # what the link streams in GUIDED
+    command_velocity: Vec3 | None = None  # the clamped velocity the setpoint flies (the EKF's command prior)
     request_mode: str | None = None  # a mode the vehicle should be in (reconciled by the service)
     request_disarm: bool = False
     transitions: list[tuple[str, str, str]] = field(default_factory=list)  # (from, to, reason)
@@ -180,6 +214,7 @@ class SafetyCore:
         self.latched = False
         self.latest: Setpoint | None = None
         self.latest_rx_ns = 0
+        self.update_s = 0.0  # the mission's setpoint interval (a running mean, at most MAX_UPDATE_S)
         self.trouble_since_ns: int | None = None
         self.hold_point: tuple[Vec3, float] | None = None
         self.rejected = 0
@@ -192,6 +227,9 @@ class SafetyCore:
         if sp.valid_until_ns < now_ns or not (_finite(sp.position) or _finite(sp.velocity)):
             self.rejected += 1
             return False
+        if self.latest is not None and now_ns > self.latest_rx_ns:
+            dt = min((now_ns - self.latest_rx_ns) / 1e9, MAX_UPDATE_S)
+            self.update_s = dt if self.update_s == 0.0 else 0.8 * self.update_s + 0.2 * dt
         self.latest, self.latest_rx_ns = sp, now_ns
         return True
 
@@ -270,6 +308,10 @@ class SafetyCore:
             out.request_mode = "GUIDED"  # setpoints reach the thrusters only in GUIDED (back from a depth hold)
             if out.setpoint is None:
                 self.rejected += 1
+            elif out.setpoint.velocity is not None and here is not None:
+                out.command_velocity = out.setpoint.velocity
+                yaw_now = pose.yaw if pose is not None else None
+                out.setpoint = position_target(out.setpoint, here, yaw_now, self.cfg, self.poly, self.update_s)
         elif self.state == HOLD:
             if self.hold_point is not None:
                 p, yaw = self.hold_point

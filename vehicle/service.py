@@ -17,16 +17,20 @@ from __future__ import annotations
 
 import math
 import queue
+import sys
 import time
 from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from typing import Any
 
-from bus.clock import Clock, FollowedClock
+from bus import frames
+from bus import profile as profile_mod
+from bus.clock import Clock, FollowedClock, WallClock
 from bus.messages import NavState, Setpoint, SyncAck
 from bus.service import Service
-from bus.session import Bus
-from vehicle.config import VehicleConfig
+from bus.session import Bus, BusError
+from vehicle.config import VehicleConfig, check_hardware_safety
+from vehicle.connection import LinkOpenError
 from vehicle.dvl import DvlClient
 from vehicle.ekf import PoseEkf
 from vehicle.link import CommandError, Link, LinkEvent
@@ -39,13 +43,14 @@ SYNC_AFTER = "mission"  # synchronous mode: the node whose answer to a frame car
 
 
 class VehicleService(Service):
+    profile_tables = {"vehicle": VehicleConfig}
+
     def __init__(
         self, link: Link | None = None, bus: Bus | None = None, clock: Clock | None = None, config: Any = None
     ):
         super().__init__("vehicle", bus, clock, config)
         self.vcfg: VehicleConfig = self.profile.vehicle or VehicleConfig()
         v = self.vcfg
-        self.decoder = TelemetryDecoder(v.target_system, v.target_component, v.surface_pressure_pa, v.baro_spec_grav)
         self.boot = BootClock()
         self.ekf = PoseEkf(v.ekf)
         self.safety = SafetyCore(v.safety)
@@ -55,6 +60,10 @@ class VehicleService(Service):
         else:
             link.clock = self.clock
         self.link = link
+        # the autopilot state (armed, mode, texts) is the link's one record; the decoder reads it, never feeds it
+        self.decoder = TelemetryDecoder(
+            v.target_system, v.target_component, v.surface_pressure_pa, v.baro_spec_grav, autopilot=link.state
+        )
         self.dvl = DvlClient(v.dvl) if v.dvl is not None else None
         self.pose: NavState | None = None
         self._mode_future: Future[str] | None = None
@@ -204,6 +213,9 @@ class VehicleService(Service):
                 ev: LinkEvent = self.link.events.get_nowait()
             except queue.Empty:
                 break
+            if ev.kind == "autopilot":  # what the autopilot's heartbeats and texts announced, decoded by the link
+                self.log("info", f"autopilot: {ev.text[5:]}" if ev.text.startswith("text ") else f"vehicle {ev.text}")
+                continue
             self.count(f"link_{ev.kind}")
             if (
                 ev.kind == "command"
@@ -230,11 +242,7 @@ class VehicleService(Service):
             pd = msg.position_delta
             self.ekf.update_dvl(t, (pd[0] / dt, pd[1] / dt, pd[2] / dt))
             return
-        for ev in self.decoder.feed(msg, t):
-            if ev.startswith("text "):
-                self.log("info", f"autopilot: {ev[5:]}")
-            else:
-                self.log("info", f"vehicle {ev}")
+        self.decoder.feed(msg, t)  # its events (armed, mode, texts) come from the link (_drain)
         d = self.decoder
         # the EKF gets the autopilot's own measurement time where the message carries it
         boot_ms = getattr(msg, "time_boot_ms", None)
@@ -262,8 +270,8 @@ class VehicleService(Service):
             self.log("warning" if to not in (ACTIVE, "IDLE") else "info", f"safety {frm} -> {to}: {why}")
             self.count(f"safety_{to.lower()}")
         self.link.set_setpoint(dec.setpoint)
-        if dec.setpoint is not None and dec.setpoint.velocity is not None:
-            self.ekf.update_command_velocity(now, dec.setpoint.velocity)
+        if dec.command_velocity is not None:  # the velocity the setpoint (a position carrot) flies
+            self.ekf.update_command_velocity(now, dec.command_velocity)
         if not self.link.up or now - self._last_reconcile_ns < RECONCILE_PERIOD_S * 1e9:
             return
         if dec.request_mode and self.decoder.mode != dec.request_mode and _idle(self._mode_future):
@@ -330,9 +338,7 @@ class VehicleService(Service):
         return {"ok": True, "state": self.safety.state, "mode": self.link_mode()}
 
     def link_mode(self) -> str:
-        from vehicle import modes
-
-        return modes.name_of(self.link.hb.mode) if self.link.hb.mode is not None else "UNKNOWN"
+        return self.link.state.mode_name
 
     # --- outputs --------------------------------------------------------------------------------------
     def _publish_state(self) -> None:
@@ -345,6 +351,8 @@ class VehicleService(Service):
         self.counters["setpoints_rejected_safety"] = self.safety.rejected
         if self.link.signature_rejected:  # unsigned or forged MAVLink dropped ([vehicle.signing] require)
             self.counters["mavlink_signature_rejected"] = self.link.signature_rejected
+        if self.link.state.dropped:  # MAVLink the link could not queue for this loop (a full receive queue)
+            self.counters["mavlink_inbox_dropped"] = self.link.state.dropped
         if self.decoder.rejected:  # NaN/inf fields, autopilot parameters out of range: never used
             self.counters["telemetry_rejected"] = self.decoder.rejected
 
@@ -374,8 +382,6 @@ def pose_transforms(stamp_ns: int, pose: NavState) -> Any:
     pitch: a body-fixed frame would tilt the BEV grid in Foxglove whenever the vehicle pitches."""
     from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 
-    from bus import frames
-
     tf = FrameTransforms()
 
     def add(parent: str, child: str, xyz: tuple[float, ...], quat: tuple[float, ...]) -> None:
@@ -400,16 +406,15 @@ def _idle(f: Future[str] | None) -> bool:
 
 
 def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None) -> int:
-    import sys
-
-    from aquabev import profile as profile_mod
-    from vehicle.connection import LinkOpenError
-
     try:
-        prof = config if config is not None else profile_mod.load()
+        if config is not None:
+            prof = config
+        else:  # a hardware profile's own fence and depth band, checked here too (vehicle/config.py)
+            prof, data, path = profile_mod.load_with_data(None, VehicleService.profile_tables)
+            if prof.vehicle is not None:
+                written = data.get("vehicle", {}).get("safety")
+                check_hardware_safety(prof.vehicle, written, "preflight" in data, str(path))
         vcfg = prof.vehicle or VehicleConfig()
-        from bus.clock import FollowedClock, WallClock
-
         clk = clock or (FollowedClock("sim") if prof.clock == "sim" else WallClock())
         if vcfg.sync and clock is None:
             clk = FollowedClock("manual")  # synchronous: the frame barrier sets the clock, not sim/clock
@@ -421,8 +426,6 @@ def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None)
     except LinkOpenError as e:
         print(f"vehicle: {e}", file=sys.stderr)
         return 2
-    from bus.session import BusError
-
     try:
         svc = VehicleService(link=link, bus=bus, clock=clk, config=prof)
     except BusError as e:

@@ -1,8 +1,9 @@
 """Telemetry decoder: pymavlink messages from ArduSub → `VehicleState` (pure: time comes with each message).
 
-Armed state and mode come only from the autopilot's heartbeat (target sysid/compid, type SUBMARINE):
-BlueOS's 1/194 heartbeat has base_mode 128 and ground stations' have custom_mode 0, and neither decides
-anything. Depth is ArduSub's own formula on SCALED_PRESSURE2 (the Bar30, baro instance 1),
+Armed state, mode, system status, status texts and failsafes are the autopilot state's
+(vehicle/autopilot_state.py): in the vehicle service the link's thread feeds that one record and this decoder
+reads it; on its own (a .tlog, the regression captures) the decoder owns a record and feeds it. Depth is
+ArduSub's own formula on SCALED_PRESSURE2 (the Bar30, baro instance 1),
 `(press_abs·100 − P_surface) / (9800·SG)`, with VFR_HUD.alt (−depth) as the fallback.
 """
 
@@ -14,30 +15,24 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as _mav  # noqa: E402,I001
 
+from bus.frames import euler_from_quat
 from bus.messages import LinkStats, VehicleState
 from vehicle import connection as _connection  # noqa: F401  (MAVLINK20 before pymavlink)
-from vehicle import modes
+from vehicle.autopilot_state import TEXT_FAILSAFES, AutopilotState
 from vehicle.config import BARO_SPEC_GRAV_RANGE, SURFACE_PRESSURE_RANGE_PA
 
 MESSAGE_IDS: dict[str, int] = {cls.msgname: mid for mid, cls in _mav.mavlink_map.items()}
 DEFAULT_SURFACE_PA = 101325.0
 DEPTH_FRESH_NS = 2_000_000_000  # SCALED_PRESSURE2 older than this: fall back to VFR_HUD
 ALTITUDE_FRESH_NS = 2_000_000_000  # a rangefinder reading older than this is no altitude
-DOWNWARD = 25  # MAV_SENSOR_ROTATION_PITCH_270
-EKF_POS_REL, EKF_POS_ABS, EKF_CONST_POS = 8, 16, 128
+DOWNWARD = _mav.MAV_SENSOR_ROTATION_PITCH_270
+EKF_POS_REL, EKF_POS_ABS, EKF_CONST_POS = _mav.EKF_POS_HORIZ_REL, _mav.EKF_POS_HORIZ_ABS, _mav.EKF_CONST_POS_MODE
 # Autopilot parameters used in computations, with the range they must lie in (else they are not used).
 PARAM_RANGES: dict[str, tuple[float, float]] = {
     "BARO_SPEC_GRAV": BARO_SPEC_GRAV_RANGE,
     "BARO2_GND_PRESS": SURFACE_PRESSURE_RANGE_PA,
 }
-TEXT_FAILSAFES = {
-    "lost manual control": "pilot_input",
-    "heartbeat lost": "gcs",
-    "leak detected": "leak",
-    "ekf bad": "ekf",
-    "depth sensor error": "depth_sensor",
-    "battery": "battery",
-}
+__all__ = ["TEXT_FAILSAFES", "TelemetryDecoder", "BootClock", "MESSAGE_IDS"]
 
 
 @dataclass
@@ -84,15 +79,15 @@ class TelemetryDecoder:
         target_component: int = 1,
         surface_pressure_pa: float | None = None,
         baro_spec_grav: float | None = None,
+        autopilot: AutopilotState | None = None,
     ):
+        """`autopilot`: the record someone else feeds (the link); None: this decoder owns and feeds its own."""
         self.target = (target_system, target_component)
+        self.feeds_autopilot = autopilot is None
+        self.autopilot = autopilot if autopilot is not None else AutopilotState(target=self.target)
         self.cfg_surface_pa = surface_pressure_pa
         self.cfg_spec_grav = baro_spec_grav
         self.params: dict[str, float] = {}
-        self.armed = False
-        self.mode_number: int | None = None
-        self.system_status = 0
-        self.last_heartbeat_ns: int | None = None
         self.attitude: Attitude | None = None
         self.depth_m: float | None = None
         self.depth_source = ""
@@ -104,10 +99,6 @@ class TelemetryDecoder:
         self.position_ok = False
         self.battery_v: float | None = None
         self.battery_pct: float | None = None
-        self.leak = False
-        self.failsafes: set[str] = set()
-        self.status_text = ""
-        self.texts: list[tuple[int, str]] = []
         self.packets = 0
         self.lost = 0
         self.bad_crc = 0
@@ -115,9 +106,45 @@ class TelemetryDecoder:
         self._seq: int | None = None
         self.counts: dict[str, int] = {}
 
+    # the autopilot state, as read from its one record
+    @property
+    def armed(self) -> bool:
+        return self.autopilot.armed is True
+
+    @property
+    def mode_number(self) -> int | None:
+        return self.autopilot.mode
+
     @property
     def mode(self) -> str:
-        return "UNKNOWN" if self.mode_number is None else modes.name_of(self.mode_number)
+        return self.autopilot.mode_name
+
+    @property
+    def system_status(self) -> int:
+        return self.autopilot.system_status
+
+    @property
+    def last_heartbeat_ns(self) -> int | None:
+        return self.autopilot.heartbeat_ns
+
+    @property
+    def leak(self) -> bool:
+        return self.autopilot.leak
+
+    @property
+    def failsafes(self) -> set[str]:
+        return self.autopilot.failsafes
+
+    @property
+    def status_text(self) -> str:
+        return self.autopilot.status_text
+
+    @property
+    def texts(self) -> list[tuple[int, str]]:
+        return list(self.autopilot.texts)
+
+    def heartbeat_age_s(self, now_ns: int) -> float | None:
+        return self.autopilot.heartbeat_age_s(now_ns)
 
     def surface_pressure_pa(self) -> float:
         if self.cfg_surface_pa is not None:
@@ -149,6 +176,8 @@ class TelemetryDecoder:
             if gap < 128:  # bigger gaps are reorders or a reboot, not loss
                 self.lost += gap
         self._seq = seq
+        if typ in ("HEARTBEAT", "STATUSTEXT"):  # the autopilot state's: fed here only where nobody else does
+            return (self.autopilot.feed(msg, t_ns) or []) if self.feeds_autopilot else []
         handler = getattr(self, f"_on_{typ.lower()}", None)
         if handler is None:
             return []
@@ -157,29 +186,10 @@ class TelemetryDecoder:
             return []
         return handler(msg, t_ns) or []
 
-    def _on_heartbeat(self, msg: Any, t_ns: int) -> list[str]:
-        if msg.type != modes.MAV_TYPE_SUBMARINE:
-            return []
-        events = []
-        armed = bool(msg.base_mode & modes.SAFETY_ARMED)
-        if armed != self.armed or self.last_heartbeat_ns is None:
-            events.append("armed" if armed else "disarmed")
-        if msg.custom_mode != self.mode_number:
-            events.append(f"mode {modes.name_of(msg.custom_mode)}")
-        self.armed, self.mode_number = armed, int(msg.custom_mode)
-        self.system_status = int(msg.system_status)
-        if self.system_status != 5:
-            self.failsafes.discard("pilot_input")
-            self.failsafes.discard("gcs")
-        self.last_heartbeat_ns = t_ns
-        return events
-
     def _on_attitude(self, msg: Any, t_ns: int) -> None:
         self.attitude = Attitude(t_ns, float(msg.roll), float(msg.pitch), float(msg.yaw), float(msg.yawspeed))
 
     def _on_attitude_quaternion(self, msg: Any, t_ns: int) -> None:
-        from bus.frames import euler_from_quat
-
         r, p, y = euler_from_quat((float(msg.q2), float(msg.q3), float(msg.q4), float(msg.q1)))
         self.attitude = Attitude(t_ns, r, p, y, float(msg.yawspeed))
 
@@ -223,29 +233,13 @@ class TelemetryDecoder:
             return
         self.params[name] = value
 
-    def _on_statustext(self, msg: Any, t_ns: int) -> list[str]:
-        text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
-        text = text.rstrip("\x00")
-        self.status_text = text
-        self.texts.append((t_ns, text))
-        low = text.lower()
-        for pat, name in TEXT_FAILSAFES.items():
-            if pat in low:
-                self.failsafes.add(name)
-                if name == "leak":
-                    self.leak = True
-        return [f"text {text}"]
-
-    def heartbeat_age_s(self, now_ns: int) -> float | None:
-        return None if self.last_heartbeat_ns is None else (now_ns - self.last_heartbeat_ns) / 1e9
-
     def state(self, now_ns: int, link_up: bool) -> VehicleState:
         att = self.attitude
-        fs = sorted(self.failsafes | ({"critical"} if self.system_status == 5 and not self.failsafes else set()))
+        ap = self.autopilot
         return VehicleState(
             stamp_ns=now_ns,
-            armed=self.armed,
-            mode=self.mode,
+            armed=ap.armed is True,
+            mode=ap.mode_name,
             depth_m=self.depth_m,
             depth_source=self.depth_source,
             altitude_m=self.altitude_m
@@ -256,15 +250,15 @@ class TelemetryDecoder:
             yaw=att.yaw if att else 0.0,
             battery_v=self.battery_v,
             battery_pct=self.battery_pct,
-            leak=self.leak,
-            failsafe=fs,
-            status_text=self.status_text,
+            leak=ap.leak,
+            failsafe=ap.failsafe_list(),
+            status_text=ap.status_text,
             link=LinkStats(
                 up=link_up,
                 packets=self.packets,
                 lost=self.lost,
                 bad_crc=self.bad_crc,
-                heartbeat_age_s=self.heartbeat_age_s(now_ns),
+                heartbeat_age_s=ap.heartbeat_age_s(now_ns),
             ),
         )
 

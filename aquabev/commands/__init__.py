@@ -14,4 +14,5 @@ COMMAND_MODULES: list[str] = [
     "vehicle",  # vehicle inspect
     "sonar",  # sonar inspect, sonar to-mcap
     "perception",  # train, eval, export
+    "dataset",  # dataset from-recording: labels from the sonar
 ]

@@ -7,7 +7,7 @@ import os
 import stat
 from pathlib import Path
 
-from aquabev.errors import UsageError
+from bus.errors import UsageError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -28,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def init(args: argparse.Namespace) -> int:
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
     from bus import access
 
     prof = profile_mod.load(args.profile)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from aquabev.errors import CliError
+from bus.errors import CliError
 
 
 def register(sub: argparse._SubParsersAction) -> None:

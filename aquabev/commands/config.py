@@ -18,7 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def check(args: argparse.Namespace) -> int:
     import tomli_w
 
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
 
     prof = profile_mod.load(args.profile)
     _check_cameras(prof, profile_mod.resolve(args.profile))
@@ -34,7 +34,7 @@ def check(args: argparse.Namespace) -> int:
 def _check_cameras(prof: object, path: object) -> None:
     """The profile's cameras against its model's metadata (aquabev/model_camera.py): exit 2 naming the key."""
     from aquabev import model_camera
-    from aquabev.profile import ProfileError
+    from aquabev.stack import ProfileError
 
     found, _ = model_camera.problems(prof)
     if found:

@@ -16,7 +16,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from aquabev.errors import CliError
+from bus.errors import CliError
 
 END_STATES = ("DONE", "ABORTED")
 VEHICLE_REPLY_S = 6.0  # the vehicle service's reply budget (4.5 s, vehicle/service.py) and some slack
@@ -422,7 +422,7 @@ def render_metrics(m: dict[str, Any]) -> None:
 # --- the command ------------------------------------------------------------------------------------------
 def pool(args: argparse.Namespace) -> int:
     from aquabev import pool_rehearsal, stackrun
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
     from bus.session import Bus
 
     if args.time_limit is not None and not args.time_limit > 0:

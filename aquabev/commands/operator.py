@@ -9,7 +9,7 @@ import argparse
 import json
 from typing import Any
 
-from aquabev.errors import CliError
+from bus.errors import CliError
 
 EXIT_NO_ANSWER = 3
 
@@ -48,7 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _bus(args: argparse.Namespace) -> Any:
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
     from bus.session import Bus
 
     prof = profile_mod.load(args.profile)

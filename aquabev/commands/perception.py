@@ -11,7 +11,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from aquabev.errors import CliError, UsageError
+from bus.errors import CliError, UsageError
 
 
 def register(sub: argparse._SubParsersAction) -> None:

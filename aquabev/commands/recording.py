@@ -7,7 +7,7 @@ import signal
 import sys
 from pathlib import Path
 
-from aquabev.errors import CliError, UsageError
+from bus.errors import CliError, UsageError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -37,7 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def record(args: argparse.Namespace) -> int:
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
     from bus import topics
     from bus.record_service import RecorderService
 
@@ -71,7 +71,7 @@ def recover(args: argparse.Namespace) -> int:
 
 
 def replay(args: argparse.Namespace) -> int:
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
     from bus import topics
     from bus.mcap_read import McapReadError
     from bus.session import Bus

@@ -10,7 +10,7 @@ SIM_MODULES: list[str] = [
     "sim_shim.ardusub.cli",
     "sim_shim.sonar3d15.cli",
     "sim_shim.worlds.cli",
-    "sim_shim.dataset",
+    "aquabev.sim_dataset",
     "sim_shim.labels_check",
     "aquabev.closed_loop",
 ]

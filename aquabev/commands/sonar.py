@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from aquabev.errors import UsageError
+from bus.errors import UsageError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -137,9 +137,9 @@ def to_mcap(args: argparse.Namespace) -> int:
     from mcap.writer import Writer
 
     from bus import codec, topics
-    from sonar_driver.core import to_message
     from sonar_driver.decode import iter_stream
     from sonar_driver.points import point_cloud
+    from sonar_driver.range_messages import to_message
 
     data = _read(args.input)
     recs = [r for r in iter_stream(data) if r.packet.image is not None]

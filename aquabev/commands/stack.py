@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from aquabev.errors import CliError
+from bus.errors import CliError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def up(args: argparse.Namespace) -> int:
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
     from aquabev.launcher import Launcher
 
     prof = profile_mod.load(args.profile)
@@ -56,7 +56,7 @@ def _check_credentials(prof: Any, name: str | None) -> None:
 
 
 def down(args: argparse.Namespace) -> int:
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
     from aquabev.launcher import pidfile
     from bus.session import Bus, BusError, QueryTimeout
 

@@ -27,7 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def inspect(args: argparse.Namespace) -> int:
-    from aquabev.errors import UsageError
+    from bus.errors import UsageError
     from vehicle.tlog import TlogError, summarise
 
     try:

@@ -21,9 +21,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 def view(args: argparse.Namespace) -> int:
     import foxglove
 
-    from aquabev import profile as profile_mod
-    from aquabev.errors import CliError
+    from aquabev import stack as profile_mod
     from aquabev.viewer import BusRelay
+    from bus.errors import CliError
     from bus.session import Bus
 
     prof = profile_mod.load(args.profile)

@@ -127,7 +127,7 @@ def load_split(
 ) -> Frames:
     import torch
 
-    from perception.training import model as model_mod
+    from perception.training import model as model_mod  # torch: only when a network is asked for
 
     root = Path(root)
     man = load_manifest(root)
@@ -179,7 +179,7 @@ def load_split(
 
 
 def student_input(rgb_u8: torch.Tensor) -> torch.Tensor:
-    from perception.training import model as model_mod
+    from perception.training import model as model_mod  # torch: only when a network is asked for
 
     return model_mod.normalise(rgb_u8.float())
 

@@ -19,6 +19,8 @@ import cv2
 import numpy as np
 
 from bus.bev_grid import BevGrid
+from perception import depth_frontend
+from perception.bev import BevModel, ModelError
 from perception.training import dataset as ds
 from perception.training import metrics as M
 
@@ -40,8 +42,6 @@ class EvalError(Exception):
 
 def load_predictor(spec: str, threads: int = 2) -> Predictor:
     if spec.startswith("depth:"):
-        from perception import depth_frontend
-
         src = spec.removeprefix("depth:")
         front = depth_frontend.DepthFrontEnd(None if src == "oracle" else Path(src), threads=threads)
         return front.predict_frame
@@ -50,7 +50,6 @@ def load_predictor(spec: str, threads: int = 2) -> Predictor:
         raise EvalError(f"{path}: no such model")
     if path.suffix == ".pt":
         return _checkpoint_predictor(path, threads)
-    from perception.bev import BevModel, ModelError
 
     try:
         model = BevModel(path, threads=threads)
@@ -66,12 +65,12 @@ def load_predictor(spec: str, threads: int = 2) -> Predictor:
 def _checkpoint_predictor(path: Path, threads: int) -> Predictor:
     import torch
 
-    from perception.training import export
+    from perception.training import export  # torch: only for a .pt checkpoint
 
     torch.set_num_threads(threads)
     net, _ = export.load_checkpoint(path)
     wrapper = export.ImageToBev(net).eval()
-    from perception.training.model import FIELDS
+    from perception.training.model import FIELDS  # torch: only for a .pt checkpoint
 
     def predict(frame: dict[str, Any], root: Path) -> dict[str, np.ndarray]:
         with torch.no_grad():

@@ -21,17 +21,34 @@ from sim_shim.ardusub import telemetry
 from sim_shim.ardusub.controllers import Controller, GuidedTarget
 from sim_shim.ardusub.endpoint import Endpoint
 from sim_shim.ardusub.faults import FaultConfig, FaultInjector
-from sim_shim.ardusub.streams import Streams
+from sim_shim.ardusub.snapshot import ORIGIN_LAT, ORIGIN_LON, Snapshot
+from sim_shim.ardusub.streams import GROUP_OF, Streams
 from sim_shim.vehicle_model import Command6, KinematicModel, VehicleModel
 from vehicle import connection as _connection  # noqa: F401  (sets MAVLINK20 before pymavlink loads)
 from vehicle import signing as _signing
 
-ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
-CMD_ARM, CMD_SET_MODE, CMD_INTERVAL, CMD_REQUEST_MSG = 400, 176, 511, 512
-FORCE_MAGIC = 21196
-POS_MASK, VEL_MASK, ACC_MASK, YAW_IGNORE, YAW_RATE_IGNORE = 0x7, 0x38, 0x1C0, 1024, 2048
-SEV_CRITICAL, SEV_WARNING, SEV_INFO = 2, 4, 6
-ORIGIN_LAT, ORIGIN_LON = 473977420, 85455940  # an arbitrary EKF origin (1e-7 deg)
+ACCEPTED, TEMP_REJECTED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+DENIED, UNSUPPORTED, FAILED = mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED, mavlink.MAV_RESULT_FAILED
+CMD_ARM, CMD_SET_MODE = mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_CMD_DO_SET_MODE
+CMD_INTERVAL, CMD_REQUEST_MSG = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_REQUEST_MESSAGE
+SET_MODE_MSG_ID = mavlink.MAVLINK_MSG_ID_SET_MODE  # ArduSub acks the SET_MODE message with its id
+AUTOPILOT_VERSION_ID = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (no enum)
+POS_MASK = (mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
+            | mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE)
+VEL_MASK = (mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
+            | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE)
+ACC_MASK = (mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+            | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE)
+YAW_IGNORE = mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+YAW_RATE_IGNORE = mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+SEV_CRITICAL, SEV_WARNING = mavlink.MAV_SEVERITY_CRITICAL, mavlink.MAV_SEVERITY_WARNING
+SEV_INFO = mavlink.MAV_SEVERITY_INFO
+# the frames ArduSub takes a GUIDED target in; the body ones rotate by yaw, the offset ones add the position
+FRAME_LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
+GUIDED_FRAMES = (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_OFFSET_NED, mavlink.MAV_FRAME_BODY_NED,
+                 mavlink.MAV_FRAME_BODY_OFFSET_NED, mavlink.MAV_FRAME_BODY_FRD)
+BODY_FRAMES = (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED, mavlink.MAV_FRAME_BODY_FRD)
 
 
 @dataclass
@@ -113,30 +130,39 @@ class ArduSubEmulator:
     def param(self, name: str) -> float:
         return float(self.params.get(name, 0.0))
 
-    # --- state used by telemetry --------------------------------------------------------------
+    # --- what telemetry and the controllers read -----------------------------------------------
     def position_ok(self) -> bool:
         return self.cfg.position_source
 
-    def measured_depth(self) -> float:
-        return float(self.model.state().position_ned[2]) if self.depth_sensor_ok else 0.0
-
-    def throttle_pct(self) -> float:
-        return 50.0 + 50.0 * -self.command6[2]
-
-    def latlon(self) -> tuple[int, int]:
-        n, e, _ = self.model.state().position_ned
-        lat = ORIGIN_LAT + int(n / 111320.0 * 1e7)
-        lon = ORIGIN_LON + int(e / (111320.0 * math.cos(math.radians(ORIGIN_LAT / 1e7))) * 1e7)
-        return lat, lon
+    def snapshot(self, altitude: bool = False) -> Snapshot:
+        """The autopilot now, for the telemetry builders and the mode controllers. `altitude`: also read the
+        downward rangefinder (a seabed query in the simulator), which only DISTANCE_SENSOR needs."""
+        alt = getattr(self.model, "altitude", None) if altitude else None
+        return Snapshot(
+            now_ns=self.now_ns,
+            t_s=self.t_s,
+            time_boot_ms=self.time_boot_ms,
+            model=self.model.state(),
+            mode=self.mode,
+            armed=self.armed,
+            pilot=self.pilot,
+            command6=self.command6,
+            position_ok=self.position_ok(),
+            depth_sensor_ok=self.depth_sensor_ok,
+            params=dict(self.params),
+            water_temp_c=self.cfg.water_temp_c,
+            battery_v=self.cfg.battery_v,
+            altitude_m=alt() if alt is not None else None,
+        )
 
     @property
     def mode_name(self) -> str:
-        return M.MODES.get(self.mode, (f"Mode({self.mode})",))[0]
+        return M.name_of(self.mode)
 
     def system_status(self) -> int:
         if self.fs_pilot or self.fs_gcs or self.leak:
-            return 5
-        return 4 if self.armed else 3
+            return mavlink.MAV_STATE_CRITICAL
+        return mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
 
     # --- the loop --------------------------------------------------------------------------------
     def step(self, now_ns: int) -> None:
@@ -154,19 +180,27 @@ class ArduSubEmulator:
         self._last_ns = now_ns
         self._failsafes(t)
         self.ctrl.expire(t)
-        self.command6 = self.ctrl.command(self, t) if self.armed else (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self.command6 = self.ctrl.command(self.snapshot()) if self.armed else (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         if dt > 0:
             self.model.step(min(dt, 0.2), self.command6)
         if t >= self.next_hb_s:
             self.next_hb_s = t + 1.0
             self.send(
                 self.mav.heartbeat_encode(
-                    12, 3, M.base_mode(self.mode, self.armed), self.mode, self.system_status(), 3
+                    mavlink.MAV_TYPE_SUBMARINE,
+                    mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                    M.base_mode(self.mode, self.armed),
+                    self.mode,
+                    self.system_status(),
+                    3,  # mavlink_version
                 )
             )
-        for name in self.streams.due(t):
-            for m in telemetry.build(self, name):
-                self.send(m)
+        due = self.streams.due(t)
+        if due:
+            snap = self.snapshot(altitude="DISTANCE_SENSOR" in due)
+            for name in due:
+                for m in telemetry.build(self.mav, snap, name):
+                    self.send(m)
 
     def set_signing(self, key: bytes | None, require: bool) -> None:
         """Sign what we send with `key` and check what arrives (None: unsigned, everything accepted)."""
@@ -241,7 +275,7 @@ class ArduSubEmulator:
                     )
                 )
             self.ever_armed = True
-            self.ctrl.on_mode(self, self.mode)
+            self.ctrl.on_mode(self.snapshot(), self.mode)
 
     def disarm(self, reason: str = "") -> None:
         if self.armed:
@@ -250,17 +284,17 @@ class ArduSubEmulator:
                 self.text(SEV_WARNING, f"Disarmed: {reason}")
 
     def set_mode(self, mode: int) -> tuple[bool, str]:
-        if mode not in M.MODES:
+        m = M.BY_NUMBER.get(mode)
+        if m is None:
             return False, f"Flight mode change failed Mode({mode})"
-        name, needs_pos, needs_depth, _, needs_rng = M.MODES[mode]
-        if needs_pos and not self.position_ok():
-            return False, f"Mode change failed: {name} requires position"
-        if needs_depth and not self.depth_sensor_ok:
-            return False, f"Mode change failed: {name} need alt estimate"
-        if needs_rng:
-            return False, f"Flight mode change failed {name}"  # no rangefinder on the emulator
+        if m.requires_position and not self.position_ok():
+            return False, f"Mode change failed: {m.name} requires position"
+        if m.requires_depth and not self.depth_sensor_ok:
+            return False, f"Mode change failed: {m.name} need alt estimate"
+        if m.requires_rangefinder:
+            return False, f"Flight mode change failed {m.name}"  # no rangefinder on the emulator
         self.mode = mode
-        self.ctrl.on_mode(self, mode)
+        self.ctrl.on_mode(self.snapshot(), mode)
         return True, ""
 
     # --- incoming ------------------------------------------------------------------------------
@@ -345,13 +379,13 @@ class ArduSubEmulator:
     def _on_set_mode(self, msg: Any, t: float) -> None:
         if msg.target_system != 1:
             return
-        if not msg.base_mode & 1:
-            self._ack(msg, 11, UNSUPPORTED)
+        if not msg.base_mode & M.CUSTOM_MODE_ENABLED:
+            self._ack(msg, SET_MODE_MSG_ID, UNSUPPORTED)
             return
         ok, why = self.set_mode(int(msg.custom_mode))
         if not ok:
             self.text(SEV_WARNING, why)
-        self._ack(msg, 11, ACCEPTED if ok else FAILED)  # ArduSub acks SET_MODE with the message id
+        self._ack(msg, SET_MODE_MSG_ID, ACCEPTED if ok else FAILED)  # ArduSub acks SET_MODE with the message id
 
     def _on_set_position_target_local_ned(self, msg: Any, t: float) -> None:
         self._position_target(msg, t)
@@ -415,7 +449,7 @@ class ArduSubEmulator:
             # int(nan) would end the emulator; ArduSub answers an argument it cannot use with DENIED
             self._ack(msg, cmd, DENIED)
         elif cmd == CMD_SET_MODE:
-            if not int(p1) & 1:
+            if not int(p1) & M.CUSTOM_MODE_ENABLED:
                 self._ack(msg, cmd, UNSUPPORTED)
                 return
             ok, why = self.set_mode(int(p2))
@@ -426,7 +460,7 @@ class ArduSubEmulator:
             ok = self.streams.set_interval(int(p1), p2)
             self._ack(msg, cmd, ACCEPTED if ok else FAILED)
         elif cmd == CMD_REQUEST_MSG:
-            if int(p1) == 148:
+            if int(p1) == AUTOPILOT_VERSION_ID:
                 self._ack(msg, cmd, ACCEPTED)
                 self.send(
                     self.mav.autopilot_version_encode(
@@ -448,7 +482,8 @@ class ArduSubEmulator:
                 int(p1) in self.streams.names and self.streams.names[int(p1)] in telemetry_names()
             ):
                 self._ack(msg, cmd, ACCEPTED)
-                for m in telemetry.build(self, self.streams.names.get(int(p1), "HEARTBEAT")):
+                name = self.streams.names.get(int(p1), "HEARTBEAT")
+                for m in telemetry.build(self.mav, self.snapshot(altitude=name == "DISTANCE_SENSOR"), name):
                     self.send(m)
             else:
                 self._ack(msg, cmd, FAILED)
@@ -463,20 +498,21 @@ class ArduSubEmulator:
         if use_acc or not (use_pos or use_vel):
             return  # only pos, vel, or pos+vel with acceleration ignored are accepted
         frame = int(msg.coordinate_frame)
-        if frame not in (1, 7, 8, 9, 12):
+        if frame not in GUIDED_FRAMES:
             return
         st = self.model.state()
         yaw_now = telemetry.euler_from_quat(st.orientation)[2]
         pos = (float(msg.x), float(msg.y), float(msg.z))
         vel = (float(msg.vx), float(msg.vy), float(msg.vz))
-        if frame in (8, 9, 12):  # body frames rotate x/y (and velocity) by yaw only
+        if frame in BODY_FRAMES:  # body frames rotate x/y (and velocity) by yaw only
             c, s = math.cos(yaw_now), math.sin(yaw_now)
             pos = (c * pos[0] - s * pos[1], s * pos[0] + c * pos[1], pos[2])
             vel = (c * vel[0] - s * vel[1], s * vel[0] + c * vel[1], vel[2])
-        if frame != 1:
+        if frame != FRAME_LOCAL_NED:
             n, e, d = st.position_ned
             pos = (n + pos[0], e + pos[1], d + pos[2])
-        yaw = None if mask & YAW_IGNORE else float(msg.yaw) + (yaw_now if frame == 9 else 0.0)
+        offset_yaw = yaw_now if frame == mavlink.MAV_FRAME_BODY_OFFSET_NED else 0.0
+        yaw = None if mask & YAW_IGNORE else float(msg.yaw) + offset_yaw
         yaw_rate = None if mask & YAW_RATE_IGNORE else float(msg.yaw_rate)
         used = [*(pos if use_pos else ()), *(vel if use_vel else ()), *(v for v in (yaw, yaw_rate) if v is not None)]
         if not all(math.isfinite(v) for v in used):
@@ -504,6 +540,4 @@ def _param_id(msg: Any) -> str:
 
 
 def telemetry_names() -> set[str]:
-    from sim_shim.ardusub.streams import GROUP_OF
-
     return set(GROUP_OF)

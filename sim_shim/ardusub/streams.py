@@ -6,11 +6,15 @@ REQUEST_DATA_STREAM sets a group's rate; SET_MESSAGE_INTERVAL overrides one mess
 
 from __future__ import annotations
 
-# group name, REQUEST_DATA_STREAM id, parameter holding its default rate, messages
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+# group name, REQUEST_DATA_STREAM id (MAV_DATA_STREAM), parameter holding its default rate, messages
 GROUPS: dict[str, tuple[int, str, tuple[str, ...]]] = {
-    "RAW_SENS": (1, "SR0_RAW_SENS", ("RAW_IMU", "SCALED_PRESSURE", "SCALED_PRESSURE2")),
+    "RAW_SENS": (
+        mavlink.MAV_DATA_STREAM_RAW_SENSORS, "SR0_RAW_SENS", ("RAW_IMU", "SCALED_PRESSURE", "SCALED_PRESSURE2")
+    ),
     "EXT_STAT": (
-        2,
+        mavlink.MAV_DATA_STREAM_EXTENDED_STATUS,
         "SR0_EXT_STAT",
         (
             "SYS_STATUS",
@@ -22,17 +26,19 @@ GROUPS: dict[str, tuple[int, str, tuple[str, ...]]] = {
             "NAMED_VALUE_FLOAT",
         ),
     ),
-    "RC_CHAN": (3, "SR0_RC_CHAN", ("SERVO_OUTPUT_RAW", "RC_CHANNELS")),
-    "POSITION": (6, "SR0_POSITION", ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")),
-    "EXTRA1": (10, "SR0_EXTRA1", ("ATTITUDE", "AHRS2")),
-    "EXTRA2": (11, "SR0_EXTRA2", ("VFR_HUD",)),
+    "RC_CHAN": (mavlink.MAV_DATA_STREAM_RC_CHANNELS, "SR0_RC_CHAN", ("SERVO_OUTPUT_RAW", "RC_CHANNELS")),
+    "POSITION": (mavlink.MAV_DATA_STREAM_POSITION, "SR0_POSITION", ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")),
+    "EXTRA1": (mavlink.MAV_DATA_STREAM_EXTRA1, "SR0_EXTRA1", ("ATTITUDE", "AHRS2")),
+    "EXTRA2": (mavlink.MAV_DATA_STREAM_EXTRA2, "SR0_EXTRA2", ("VFR_HUD",)),
     "EXTRA3": (
-        12, "SR0_EXTRA3", ("AHRS", "SYSTEM_TIME", "DISTANCE_SENSOR", "BATTERY_STATUS", "EKF_STATUS_REPORT", "VIBRATION")
+        mavlink.MAV_DATA_STREAM_EXTRA3,
+        "SR0_EXTRA3",
+        ("AHRS", "SYSTEM_TIME", "DISTANCE_SENSOR", "BATTERY_STATUS", "EKF_STATUS_REPORT", "VIBRATION"),
     ),
 }
 STREAM_IDS = {sid: name for name, (sid, _, _) in GROUPS.items()}
 GROUP_OF = {msg: g for g, (_, _, msgs) in GROUPS.items() for msg in msgs}
-MAV_DATA_STREAM_ALL = 0
+MAV_DATA_STREAM_ALL = mavlink.MAV_DATA_STREAM_ALL
 
 
 class Streams:

@@ -75,6 +75,7 @@ def _usage(msg: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    # here, not at the top: `aquabev --help` imports register(); the emulator loads when the command runs
     from sim_shim.sonar3d15.emulator import Sonar3D15Emulator
     from sim_shim.sonar3d15.faults import FaultConfig
     from sim_shim.sonar3d15.provider import PlaneProvider

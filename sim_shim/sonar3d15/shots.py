@@ -22,6 +22,7 @@ from sim_shim.sonar3d15.provider import (
     _check,
     default_strengths,
 )
+from sonar_driver.decode import iter_stream
 
 
 def _stamp(header: rip.Header, stamp_ns: int, seq: int) -> None:
@@ -68,8 +69,6 @@ class RecordingSource:
     """Loops a `.sonar` file at its recorded rate. Damaged records in the file are skipped."""
 
     def __init__(self, path: str | Path, restamp: bool = True):
-        from sonar_driver.decode import iter_stream
-
         data = Path(path).read_bytes()
         shots: dict[int, _RecShot] = {}
         t0: int | None = None

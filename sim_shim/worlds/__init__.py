@@ -10,6 +10,9 @@ import re
 from sim_shim.worlds.model import World
 from sim_shim.worlds.topology import TOPOLOGIES
 
+# the ten reefs that stand for the paper's ten environments: two seeds of each topology (the dataset's default)
+STANDARD_WORLDS = [f"{t}-{s}" for t in "LSOKE" for s in (1, 2)]
+
 _ID_RE = re.compile(r"^(?P<topo>[A-Za-z]+)(?:-(?P<seed>\d{1,9}))?$")
 
 
@@ -34,6 +37,7 @@ def parse_world_id(world_id: str) -> tuple[str, int]:
 def make_world(world_id: str) -> World:
     topo, seed = parse_world_id(world_id)
     if topo == "pool":
+        # not at the top: pool and reef import sim_shim.worlds.model (a cycle through this package)
         from sim_shim.worlds.pool import make_pool
 
         return make_pool(seed)
@@ -42,4 +46,4 @@ def make_world(world_id: str) -> World:
     return make_reef(topo, seed)
 
 
-__all__ = ["World", "WorldIdError", "make_world", "parse_world_id"]
+__all__ = ["STANDARD_WORLDS", "World", "WorldIdError", "make_world", "parse_world_id"]

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aquabev.errors import UsageError
+from bus.errors import UsageError
 
 PX_PER_M = 40
 
@@ -60,6 +60,7 @@ def top_view(world) -> np.ndarray:  # type: ignore[no-untyped-def]
 def run(args: argparse.Namespace) -> int:
     import cv2
 
+    # here, not at the top: `aquabev --help` imports register(); the worlds load when the command runs
     from sim_shim.worlds import WorldIdError, make_world
     from sim_shim.worlds.mjcf import world_mjcf
 

@@ -12,7 +12,8 @@ from aquabev.navbench import markdown, run_all
 
 
 def test_truth_front_end_covers_every_cluster_of_a_small_reef_and_ends_done(tmp_path: Path) -> None:
-    row = run_case("L-2", "truth", 120.0, str(tmp_path / "run"))
+    # 200 s: the emulator now flies the commanded speed (it flew twice it before); every cluster at 170 s
+    row = run_case("L-2", "truth", 200.0, str(tmp_path / "run"))
     assert row["state"] == "DONE", row
     assert row["targets_total"] == 11 and row["targets_covered"] == 11 and row["coverage_pct"] == 100.0
     assert row["collisions"] == 0 and row["explored_area_m2"] > 100

@@ -2,14 +2,16 @@
 `[sim.faults]` cutting the simulator's embedded ArduSub emulator off for a few simulated seconds while the
 mission explores. What must happen (docs/vehicle.md, docs/mission.md, docs/hardening.md "Faults in the closed
 loop"): the vehicle service reports the link lost (`vehicle/state` link.up false, within its `link_timeout_s`)
-and goes to HOLD; the mission, active, aborts with "vehicle link lost"; on the vehicle the autopilot's own
-failsafes act (no GUIDED target, no pilot input), so it comes to rest; the link comes back (link.up true); no
-collision. Everything is read back from the run's recording."""
+and goes to HOLD; the mission, active, aborts with "vehicle link lost"; on the vehicle the autopilot holds the
+last GUIDED position target the service sent (a short carrot), so it is held within 0.5 s of the cut, and the
+pilot-input failsafe then disarms it; the link comes back (link.up true); no collision; the flown speed while
+exploring keeps to `max_speed_h_m_s`. Everything is read back from the run's recording."""
 
 from __future__ import annotations
 
 import math
 import time
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -17,14 +19,18 @@ from aquabev.dryrun import DryRun, DryRunOptions
 from bus import codec
 from bus.mcap_read import iter_messages
 
-CUT_AT_S, CUT_FOR_S = 10.0, 4.0  # simulated s since the simulator's first step; the mission explores from ~4 s
+CUT_AT_S, CUT_FOR_S = 20.0, 4.0  # simulated s since the simulator's first step; the mission explores from ~6 s
 LINGER_S = 6.0  # simulated s the stack keeps running after the mission ended: the link's return, the vehicle at rest
 CAMERA_HZ = 5.0  # half the profile's rate: half the frames to render, label and fuse; nothing here needs more
 REST_SPEED_M_S = 0.15
-# From the cut: the autopilot keeps GUIDED's last velocity target 3 s (GUIDED_VEL_TIMEOUT) and disarms after 3 s
-# without pilot input (FS_PILOT_INPUT=2, FS_PILOT_TIMEOUT=3); hull drag then stops it (measured: from 0.96 m/s,
-# at rest 5.4 s after the cut; docs/hardening.md).
-REST_WITHIN_S = 3.0 + 5.0
+HOLD_RADIUS_M = 0.2  # held: slower than REST_SPEED_M_S and staying this close to that point until the link returns
+# The vehicle service streams position targets (a short carrot ahead, docs/vehicle.md), which ArduSub holds when
+# the stream stops: the vehicle stops within a carrot of where it was (issue #18: within 0.5 s of the cut). The
+# pilot-input failsafe (FS_PILOT_INPUT=2, FS_PILOT_TIMEOUT=3) then disarms it, at rest (docs/hardening.md).
+HOLD_WITHIN_S = 0.5
+REST_WITHIN_S = 1.0
+MIN_SPEED_AT_CUT_M_S = 0.15  # the cut must come while the vehicle moves (0.2 m/s at 20 s), or holding proves nothing
+SPEED_MARGIN = 1.1  # the flown horizontal speed in EXPLORING stays within max_speed_h_m_s times this
 ACTIVE = ("ARMING", "EXPLORING", "RETURNING", "SURFACING")
 
 
@@ -59,7 +65,7 @@ def analyse(rec: Path) -> dict[str, Any]:
     cut_ns = back_ns = None
     mission: list[tuple[int, str, str]] = []
     vehicle: list[tuple[int, bool, bool, str, str, str]] = []
-    truth: list[tuple[int, float, float, int]] = []
+    truth: list[tuple[int, float, float, int, tuple[float, float]]] = []
     for m in iter_messages(rec):
         if m.topic == "sim_shim/log":
             msg = codec.decode(m.topic, m.data)
@@ -75,7 +81,8 @@ def analyse(rec: Path) -> dict[str, Any]:
             vehicle.append((v.stamp_ns, v.link.up, v.armed, v.safety_state, v.safety_reason, v.status_text))
         elif m.topic == "sim/truth":
             t = codec.decode(m.topic, m.data)
-            truth.append((t.stamp_ns, math.hypot(t.velocity[0], t.velocity[1]), t.velocity[2], t.collisions))
+            truth.append((t.stamp_ns, math.hypot(t.velocity[0], t.velocity[1]), t.velocity[2], t.collisions,
+                          (t.position[0], t.position[1])))
     assert cut_ns is not None and back_ns is not None, "the simulator logged no link cut and restore"
 
     def rel(ns: int | None) -> float | None:
@@ -87,10 +94,29 @@ def analyse(rec: Path) -> dict[str, Any]:
     end = next((s for s in mission if s[0] >= cut_ns and s[1] in ("DONE", "ABORTED")), None)
     # at rest: from here on, every truth sample is slow (horizontal and vertical)
     rest_ns = None
-    for ns, h, vz, _ in reversed([t for t in truth if t[0] >= cut_ns]):
+    for ns, h, vz, _, _ in reversed([t for t in truth if t[0] >= cut_ns]):
         if h >= REST_SPEED_M_S or abs(vz) >= REST_SPEED_M_S:
             break
         rest_ns = ns
+    # held: the first sample after the cut slower than REST_SPEED_M_S from which the vehicle stays within
+    # HOLD_RADIUS_M (horizontally) until the link returns
+    during = [t for t in truth if cut_ns <= t[0] <= back_ns]
+    held_ns = drift = None
+    for i, (ns, h, _, _, p) in enumerate(during):
+        if h < REST_SPEED_M_S:
+            far = max(math.dist(p, q[4]) for q in during[i:])
+            if far <= HOLD_RADIUS_M:
+                held_ns, drift = ns, far
+                break
+    # the flown speed while the mission explored (statuses on both sides say EXPLORING), before the cut
+    exploring = [
+        (a[0], b[0])
+        for a, b in zip(mission, mission[1:], strict=False)
+        if a[1] == b[1] == "EXPLORING" and b[0] <= cut_ns
+    ]
+    fast = [t[1] for t in truth if any(lo <= t[0] <= hi for lo, hi in exploring)]
+    at_cut = next((t for t in truth if t[0] >= cut_ns), None)
+    travelled = math.dist(at_cut[4], next(t[4] for t in truth if t[0] >= held_ns)) if at_cut and held_ns else None
     ladder: list[tuple[float | None, str]] = []
     for v in vehicle:
         if v[0] >= cut_ns and (not ladder or ladder[-1][1] != v[3]):
@@ -109,6 +135,11 @@ def analyse(rec: Path) -> dict[str, Any]:
         "link_back_after_s": rel(up[0]) if up else None,
         "mission_end": (end[1], end[2], rel(end[0])) if end else None,
         "at_rest_after_s": rel(rest_ns),
+        "held_after_s": rel(held_ns),
+        "held_drift_m": None if drift is None else round(drift, 3),
+        "travelled_after_cut_m": None if travelled is None else round(travelled, 3),
+        "max_speed_exploring_m_s": round(max(fast), 3) if fast else None,
+        "exploring_s": round(sum(hi - lo for lo, hi in exploring) / 1e9, 1),
         "safety_ladder": ladder,
         "mission_states": states,
         "status_text_at_link_back": up[5] if up else None,
@@ -122,6 +153,13 @@ def test_a_link_cut_mid_mission_holds_aborts_and_the_link_returns(tmp_path: Path
     res = run_with_cut(out, CUT_AT_S, CUT_FOR_S, time_limit_s=40.0, linger_s=LINGER_S)
     a = analyse(out / "recording.mcap")
     assert a["mission_at_cut"] in ACTIVE, a  # the cut came while the mission flew the vehicle
+    assert a["speed_at_cut_m_s"] >= MIN_SPEED_AT_CUT_M_S, a
+    # the vehicle holds within HOLD_WITHIN_S of the cut (simulated time, from the recording), on what the
+    # stack sent before it: ArduSub's GUIDED keeps the last position target
+    assert a["held_after_s"] is not None and a["held_after_s"] <= HOLD_WITHIN_S, a
+    # the speed limit holds: the flown speed, not only the commanded one
+    limit = tomllib.loads((out / "profile.toml").read_text())["vehicle"]["safety"]["max_speed_h_m_s"]
+    assert a["exploring_s"] >= 3.0 and a["max_speed_exploring_m_s"] <= limit * SPEED_MARGIN, a
     # the vehicle service saw the link go (heartbeat age beyond link_timeout_s = 3 s) and held
     assert a["link_lost_after_s"] is not None and 2.0 <= a["link_lost_after_s"] <= CUT_FOR_S + 1.0, a
     assert a["safety_at_link_lost"] in ("HOLD", "SURFACE", "DISARM"), a

@@ -119,11 +119,12 @@ def test_a_run_asking_for_more_cpus_than_any_machine_has_is_refused(local_ray: A
 
 
 def test_ray_dataset_is_the_local_dataset(local_ray: Any, tmp_path: Path) -> None:
+    from aquabev import ray_executor
     from sim_shim import dataset
 
     worlds = ["L-1", "S-2"]
     a = dataset.generate(tmp_path / "local", worlds, 2, seed=0, progress=False)
-    b = dataset.generate(tmp_path / "ray", worlds, 2, seed=0, progress=False, executor="ray")
+    b = dataset.generate(tmp_path / "ray", worlds, 2, seed=0, progress=False, executor=ray_executor.render_worlds)
     assert b == a and len(a["frames"]) == 4
     assert {str(p.relative_to(tmp_path / "ray")) for p in (tmp_path / "ray").rglob("*") if p.is_file()} == set(
         a["files"])

@@ -18,7 +18,7 @@ from typing import Any
 import pytest
 
 from aquabev.dryrun import DryRun, DryRunOptions
-from aquabev.profile import merge
+from aquabev.stack import merge
 from bus.mcap_read import ReadResult, iter_messages
 from bus.messages import SyncAck
 from bus.session import Bus

@@ -13,7 +13,7 @@ from tests.conftest import run_cli
 
 
 def derived(tmp_path: Path, frontend: str):  # type: ignore[no-untyped-def]
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
     from aquabev.dryrun import DryRunOptions, overrides
 
     opts = DryRunOptions(world="K-2", frontend=frontend, out_dir=tmp_path / frontend)

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from aquabev import profile as profile_mod
+from aquabev import stack as profile_mod
 from bus import messages
 from bus.router import Router
 from bus.session import Bus, BusError, QueryTimeout

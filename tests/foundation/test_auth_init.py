@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import tomli_w
 
-from aquabev import profile as profile_mod
+from aquabev import stack as profile_mod
 from bus import access
 from bus.access import CredentialsError
 from tests.conftest import free_port, run_cli

@@ -242,7 +242,7 @@ def _resolves(schema: dict[str, Any], path: str) -> bool:
 
 
 def test_the_layout_uses_real_panels_on_topics_a_sim_run_records() -> None:
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
 
     layout = json.loads(LAYOUT.read_text())
     sim = profile_mod.load("sim")
@@ -301,7 +301,7 @@ def _chain(tf: Any, child: str) -> tuple[np.ndarray, np.ndarray]:
 def test_camera_and_bev_frames_match_the_simulated_camera() -> None:
     from bus import frames
     from sim_shim import truth, vehicle_mujoco
-    from sim_shim.mj import mujoco
+    from sim_shim.mujoco_gl import mujoco
     from vehicle.service import pose_transforms
 
     body, acts = vehicle_mujoco.vehicle_mjcf((0.0, 0.0, 1.0), 0.0)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from aquabev.profile import ProcessEntry
+from aquabev.stack import ProcessEntry
 from aquabev.supervisor import after_exit
 from tests.conftest import REPO, child_env, run_cli, wait_for
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from aquabev import profile as profile_mod
+from aquabev import stack as profile_mod
 from tests.conftest import run_cli
 
 

@@ -17,7 +17,7 @@ import pytest
 from mcap.reader import SeekingReader
 from mcap.records import Chunk, Footer
 
-from aquabev import profile as profile_mod
+from aquabev import stack as profile_mod
 from bus import messages
 from bus.codec import decode, encode
 from bus.mcap_read import DAMAGE, iter_messages

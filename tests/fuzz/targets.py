@@ -199,7 +199,7 @@ def sonar_packets() -> list[bytes]:
 
 @cache
 def _sonar_core() -> Any:
-    from sonar_driver.core import SonarCore
+    from sonar_driver.range_messages import SonarCore
 
     return SonarCore()
 

@@ -27,7 +27,7 @@ def replay_session() -> Iterator[None]:
     import subprocess
     import sys
 
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
     from bus.session import Bus
     from tests.conftest import REPO, child_env, free_port
 

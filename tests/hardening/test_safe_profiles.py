@@ -10,7 +10,7 @@ from typing import Any
 import pytest
 import tomli_w
 
-from aquabev import profile as profile_mod
+from aquabev import stack as profile_mod
 from aquabev.cli import main as cli_main
 
 SIM = tomllib.loads(profile_mod.resolve("sim").read_text())
@@ -128,3 +128,16 @@ def test_simulated_profile_keeps_the_default_safety_table(tmp_path):
 @pytest.mark.parametrize("name", ["sim", "pool", "replay"])
 def test_shipped_profiles_still_load(name):
     assert profile_mod.load(name).name == name
+
+
+def test_the_vehicle_on_its_own_refuses_a_hardware_profile_without_safety(tmp_path, monkeypatch, capsys):
+    """The vehicle reads only its own table (bus/profile.py), and still checks a hardware profile's fence and
+    band before it opens the link: `python -m vehicle` without the launcher's whole-profile check."""
+    from vehicle.service import main as vehicle_main
+
+    data = dict(POOL)
+    data["vehicle"] = {k: v for k, v in POOL["vehicle"].items() if k != "safety"}
+    monkeypatch.setenv(profile_mod.ENV_PROFILE, str(_write(tmp_path, data)))
+    assert vehicle_main() == 2
+    err = capsys.readouterr().err
+    assert "key vehicle.safety" in err and "hardware" in err and err.count("\n") == 1, err

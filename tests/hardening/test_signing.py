@@ -16,7 +16,7 @@ import tomli_w
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 import vehicle.connection  # noqa: F401  (MAVLINK20 before pymavlink's dialect is used)
-from aquabev import profile as profile_mod
+from aquabev import stack as profile_mod
 from aquabev.cli import main as cli_main
 from bus.clock import WallClock
 from sim_shim.ardusub import cli as emulator_cli

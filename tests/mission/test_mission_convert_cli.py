@@ -11,7 +11,7 @@ from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
 
 from bus.messages import NavState
-from mission.convert import cloud_xyz, grid_layer, map_grid, pose_of, sonar_to_world
+from mission.bus_messages import cloud_xyz, grid_layer, map_grid, pose_of, sonar_to_world
 from mission.grid import GridSpec
 from mission.maps import Pose2D
 from tests.conftest import REPO, child_env

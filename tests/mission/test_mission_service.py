@@ -153,7 +153,7 @@ def test_a_mission_arms_explores_pauses_and_aborts(mission_proc, bus_client) -> 
 
 
 def test_a_restart_mid_mission_reloads_the_maps_and_comes_back_paused(router, bus_client, tmp_path) -> None:  # type: ignore[no-untyped-def]
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
 
     # on_restart = "pause", the pool's choice (the sim profile resumes: tests/dryrun/test_restarts.py)
     prof = tmp_path / "paused.toml"

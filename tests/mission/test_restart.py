@@ -9,7 +9,7 @@ import msgspec
 import numpy as np
 import pytest
 
-from aquabev import profile as profile_mod
+from aquabev import stack as profile_mod
 from bus.bev_grid import DEFAULT_GRID
 from bus.messages import LinkStats, VehicleState
 from mission.config import MapConfig, MissionConfig, VerifierConfig

@@ -8,7 +8,7 @@ from __future__ import annotations
 import sys
 import time
 
-from aquabev import profile as profile_mod
+from aquabev import stack as profile_mod
 from bus.session import Bus
 from tests.peers.samples import samples
 

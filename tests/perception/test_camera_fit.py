@@ -19,7 +19,7 @@ import tomli_w
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 
 from aquabev import model_camera
-from aquabev import profile as profile_mod
+from aquabev import stack as profile_mod
 from aquabev.preflight import evaluate
 from bus import bev_grid
 from perception import camera_fit

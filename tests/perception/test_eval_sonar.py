@@ -135,3 +135,22 @@ def test_not_a_recording_is_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture
     assert "not an MCAP file" in capsys.readouterr().err
     assert main(["eval", "sonar", str(tmp_path / "none.mcap")]) == 2
     assert "no such recording" in capsys.readouterr().err
+
+
+def test_a_seabed_rising_ahead_is_not_structure() -> None:
+    """The floor rises 0.6 m over the 4–10 m the sonar sees (more than the clearance above the under-vehicle
+    depth): its returns stay seabed, a 0.3 m block on it is structure. (With the ground band starting at the
+    clearance, the fit kept the under-vehicle depth and the whole slope was structure.)"""
+    from perception import sonar_eval
+
+    under = 4.0  # NED depth of the floor under the vehicle
+    n, e = np.meshgrid(np.arange(4.0, 10.0, 0.1), np.arange(-3.0, 3.0, 0.1))
+    n, e = n.ravel(), e.ravel()
+    floor = under - 0.1 * n  # shallower ahead
+    block = (n > 6.0) & (n < 6.5) & (np.abs(e) < 0.3)
+    z = floor - np.where(block, 0.3, 0.0)
+    world = np.stack([n, e, z], axis=1)
+    h = sonar_eval.height_above_floor(world, np.array([0.0, 0.0, 2.5]), under, sonar_eval.CLEARANCE_M)
+    structure = h >= sonar_eval.CLEARANCE_M
+    assert not structure[~block].any()
+    assert structure[block].all()

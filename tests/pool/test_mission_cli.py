@@ -20,7 +20,7 @@ from typing import Any
 import pytest
 import tomli_w
 
-from aquabev import profile as profile_mod
+from aquabev import stack as profile_mod
 from bus import codec, messages
 from bus.config import BusConfig
 from bus.session import Bus

@@ -19,7 +19,7 @@ import tomllib
 from pathlib import Path
 
 from aquabev import pool_rehearsal
-from aquabev import profile as profile_mod
+from aquabev import stack as profile_mod
 from tests.conftest import REPO, child_env, run_cli
 
 

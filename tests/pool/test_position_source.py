@@ -22,7 +22,7 @@ from typing import Any
 
 import pytest
 
-from aquabev import profile as profile_mod
+from aquabev import stack as profile_mod
 from aquabev.preflight import Observations, PreflightConfig, evaluate, evaluate_depth_hold
 from bus import messages
 from tests.conftest import REPO, child_env, run_cli, wait_for

@@ -8,7 +8,7 @@ from pathlib import Path
 import msgspec
 import pytest
 
-from aquabev import profile as profile_mod
+from aquabev import stack as profile_mod
 from aquabev.commands.mission import written_limits
 from aquabev.preflight import Observations, PreflightConfig, evaluate, inside_polygon
 from bus import topics

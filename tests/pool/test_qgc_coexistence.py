@@ -16,7 +16,7 @@ from typing import Any
 import msgspec
 import pytest
 
-from aquabev import profile as profile_mod
+from aquabev import stack as profile_mod
 from bus.clock import WallClock
 from tests.ardusub_helpers import free_udp_port, wait_until
 from tests.conftest import REPO, child_env, stop_process

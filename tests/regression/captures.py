@@ -2,7 +2,7 @@
 
 - `../shared/data/sonar3d15/ship_short.sonar`: a real Water Linked Sonar 3D-15 capture from
   waterlinked/wlsonar (tests/data/ship_short.sonar at 250a186835277bc17ab80171080402359946e334), MIT
-  licence, Copyright (c) 2026 Water Linked. Through `sonar_driver.core.SonarCore` → `sonar/range_image`
+  licence, Copyright (c) 2026 Water Linked. Through `sonar_driver.range_messages.SonarCore` → `sonar/range_image`
   and `sonar/points`.
 - `../shared/data/ardusub/small.tlog`: a real ArduSub 4.1.1 telemetry log from
   clydemcqueen/ardusub_log_tools (testing/small.tlog at 2b7c8b137e265b2fc3d75659390628ede9b5b6aa), MIT
@@ -22,9 +22,9 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from mission import convert
-from sonar_driver.core import SonarCore
+from mission import bus_messages
 from sonar_driver.decode import iter_stream
+from sonar_driver.range_messages import SonarCore
 from vehicle.telemetry import TelemetryDecoder
 
 SHARED = Path(__file__).resolve().parents[3] / "shared"
@@ -47,7 +47,7 @@ def _range_image(msg: Any) -> dict[str, Any]:
 
 
 def _cloud(msg: Any) -> dict[str, Any]:
-    pts = convert.cloud_xyz(msg)
+    pts = bus_messages.cloud_xyz(msg)
     names = [f.name for f in msg.fields]
     return {"stamp": str(msg.timestamp.ToNanoseconds()), "frame_id": msg.frame_id, "fields": names,
             "point_stride": msg.point_stride, "n": int(pts.shape[0]),

@@ -19,7 +19,7 @@ import numpy as np
 
 from bus import bev_grid, codec
 from bus.mcap_read import Message, iter_messages
-from mission import convert
+from mission import bus_messages
 from mission.config import MissionConfig
 from mission.explorer import Explorer
 from perception.bev import BevCore, BevModel, stamp_of
@@ -77,12 +77,12 @@ class Mission:
 
     def on_pose(self, m: Message) -> None:
         msg = codec.decode(m.topic, m.data)
-        self.x.on_pose(msg.stamp_ns, convert.pose_of(msg), (float(msg.velocity[0]), float(msg.velocity[1])),
+        self.x.on_pose(msg.stamp_ns, bus_messages.pose_of(msg), (float(msg.velocity[0]), float(msg.velocity[1])),
                        m.log_time_ns)
 
     def on_sonar(self, m: Message) -> None:
         msg = codec.decode(m.topic, m.data)
-        self.x.on_sonar(msg.timestamp.ToNanoseconds(), convert.cloud_xyz(msg))
+        self.x.on_sonar(msg.timestamp.ToNanoseconds(), bus_messages.cloud_xyz(msg))
 
     def publish(self, t_ns: int) -> None:
         chain = self.x.update_targets()
@@ -103,7 +103,7 @@ class Mission:
 
 def sim_mission_config() -> MissionConfig:
     """The `[mission]` table of the `sim` profile, which made the recording."""
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
 
     return profile_mod.load("sim").mission or MissionConfig()
 

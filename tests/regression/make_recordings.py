@@ -31,7 +31,7 @@ TOPICS = ["camera/image", "camera/calibration", "sonar/range_image", "sonar/poin
 
 def overrides(raw_out: Path, world: str) -> dict[str, Any]:
     from aquabev.dryrun import port_overrides
-    from aquabev.profile import merge
+    from aquabev.stack import merge
 
     return merge(port_overrides(), {
         "sim": {"world": world, "seed": 0, "sonar_rate_hz": 1.0},
@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=20.0, help="driving time after arming (default: 20)")
     ap.add_argument("--world", default="L-1", help="simulator world (default: L-1)")
     args = ap.parse_args(argv)
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
     from bus.mcap_read import recover
     from bus.session import Bus
 

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from aquabev import profile as profile_mod
+from aquabev import stack as profile_mod
 from tests.conftest import REPO, child_env, wait_for
 from tests.regression import lockstep
 from tests.regression.compare import LOCKSTEP_RULES, REFS, Tolerance, compare_streams

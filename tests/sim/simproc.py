@@ -14,7 +14,7 @@ from tests.conftest import REPO, child_env, wait_for
 
 
 def sim_profile(tmp: Path, **sim: object) -> Path:
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
 
     out = tmp / "sim_truth.toml"
     profile_mod.derive("sim", {"sim": {"sonar_emulator": "", "autopilot": "none", "speed": 0.0, **sim}}, out)

@@ -14,7 +14,7 @@ import pytest
 
 from sim_shim.config import SimConfig
 from sim_shim.coverage import sample_tops
-from sim_shim.mj import mujoco
+from sim_shim.mujoco_gl import mujoco
 from sim_shim.simulator import Simulator
 from sim_shim.vehicle_mujoco import ned_to_mj
 from sim_shim.worlds.model import Target

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aquabev import profile as profile_mod
+from aquabev import stack as profile_mod
 from sim_shim.config import SimConfig, SimFaults
 from sim_shim.simulator import Simulator
 from sim_shim.vehicle_mujoco import BUOYANCY_EXCESS, HULL_HALF

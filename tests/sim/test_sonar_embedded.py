@@ -30,9 +30,9 @@ def _points(pc) -> np.ndarray:  # type: ignore[no-untyped-def]
 
 
 def test_driver_reads_the_embedded_emulator(router: str, bus_client, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
     from sim_shim.config import SimConfig
-    from sim_shim.mj import mujoco
+    from sim_shim.mujoco_gl import mujoco
     from sim_shim.simulator import Simulator
     from sim_shim.vehicle_mujoco import SONAR_POS_FRD, ned_to_mj
 

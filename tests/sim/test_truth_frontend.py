@@ -39,7 +39,7 @@ def test_published_grid_equals_the_dataset_geometry_labels(tmp_path: Path) -> No
     from sim_shim import dataset, truth
     from sim_shim.config import SimConfig
     from sim_shim.simulator import Simulator
-    from sim_shim.truth_msgs import truth_bev_grid
+    from sim_shim.truth_messages import truth_bev_grid
 
     man = dataset.generate(tmp_path / "ds", ["L-1"], 6, seed=0, progress=False)
     sim = Simulator(SimConfig(world="L-1"), render=False)

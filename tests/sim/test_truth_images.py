@@ -11,7 +11,7 @@ from tests.sim.simproc import Collector, run_sim_until, sim_profile
 
 
 def test_truth_images_and_world_maps(router: str, bus_client, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    from sim_shim.truth_msgs import grid_fields
+    from sim_shim.truth_messages import grid_fields
     from sim_shim.worlds import make_world
 
     topics = ("camera/image", "sim/depth", "sim/segmentation", "sim/world_maps")

@@ -41,7 +41,7 @@ def test_bad_world_id(bad: str) -> None:
 
 
 def test_mjcf_seabed_matches_description() -> None:
-    from sim_shim.mj import mujoco
+    from sim_shim.mujoco_gl import mujoco
     from sim_shim.worlds.mjcf import world_mjcf
 
     w = make_world("E-1")

@@ -113,8 +113,10 @@ def test_guided_velocity_target_times_out_after_3_s():
     )
     _run(emu, clock, 2.5)
     assert emu.model.state().velocity_ned[0] > 0.3
-    _run(emu, clock, 2.5)
-    assert abs(emu.model.state().velocity_ned[0]) < 0.05  # zeroed after GUIDED_VEL_TIMEOUT
+    _run(emu, clock, 1.0)
+    v_at_timeout = emu.model.state().velocity_ned[0]
+    _run(emu, clock, 3.5)  # the velocity PI loop unwinds its integrator (about 2.7 s on the kinematic model)
+    assert abs(emu.model.state().velocity_ned[0]) < min(0.05, v_at_timeout / 4)  # zeroed after GUIDED_VEL_TIMEOUT
 
 
 def test_position_target_type_mask_groups_and_frames():

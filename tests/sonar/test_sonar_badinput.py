@@ -5,11 +5,12 @@ from __future__ import annotations
 import struct
 import zlib
 
+import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sonar_driver.core import SonarCore  # noqa: E402
 from sonar_driver.decode import ERROR_KINDS, decode_datagram, iter_stream  # noqa: E402
+from sonar_driver.range_messages import SonarCore  # noqa: E402
 from tests.sonar.sonar_helpers import capture_packets  # noqa: E402
 
 PACKETS = capture_packets()
@@ -164,3 +165,10 @@ def test_packed_varint_decoder_matches_protobuf_and_rejects_malformed() -> None:
     assert packed_field(ri.SerializeToString(), 10) == bytes([0, 127, 0x80, 1, 0xFF, 0xFF, 3])
     assert decode_packed(bytes([0x80])) is None  # ends inside a varint
     assert decode_packed(bytes([0xFF] * 6 + [1])) is None  # longer than 5 bytes
+    rng = np.random.default_rng(5)  # every width of value, 1 to 5 bytes, mixed in one field
+    for bits in (7, 14, 16, 21, 28, 32):
+        vals = [int(v) for v in rng.integers(0, 2**bits, 500, dtype=np.uint64)] + [2**bits - 1, 0]
+        ri = rip.RangeImage(width=len(vals), height=1)
+        ri.image_pixel_data.extend(vals)
+        got = decode_packed(packed_field(ri.SerializeToString(), 10))  # type: ignore[arg-type]
+        assert got is not None and got.dtype == np.uint64 and got.tolist() == vals

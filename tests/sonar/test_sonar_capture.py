@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from sonar_driver import points  # noqa: E402
-from sonar_driver.core import SonarCore  # noqa: E402
 from sonar_driver.decode import decode_datagram, iter_stream  # noqa: E402
+from sonar_driver.range_messages import SonarCore  # noqa: E402
 from tests.sonar.sonar_helpers import CAPTURE, capture_bytes, capture_packets  # noqa: E402
 
 

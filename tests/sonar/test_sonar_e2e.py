@@ -153,7 +153,7 @@ def test_bad_sonar_table_is_a_profile_error(tmp_path: Path) -> None:
 
 
 def test_sim_profile_runs_the_emulator_on_the_shared_capture_and_points_the_driver_at_it() -> None:
-    from aquabev import profile as profile_mod
+    from aquabev import stack as profile_mod
 
     prof = profile_mod.load("sim")
     emu, drv = prof.process("sonar3d15"), prof.process("sonar_driver")

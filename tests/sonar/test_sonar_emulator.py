@@ -11,8 +11,8 @@ from sim_shim.sonar3d15.emulator import Sonar3D15Emulator  # noqa: E402
 from sim_shim.sonar3d15.faults import FaultConfig, FaultInjector  # noqa: E402
 from sim_shim.sonar3d15.provider import AcousticSettings, PlaneProvider, pixel_directions  # noqa: E402
 from sim_shim.sonar3d15.shots import ProviderSource, RecordingSource  # noqa: E402
-from sonar_driver.core import SonarCore  # noqa: E402
 from sonar_driver.decode import decode_datagram  # noqa: E402
+from sonar_driver.range_messages import SonarCore  # noqa: E402
 from tests.conftest import free_port  # noqa: E402
 from tests.sonar.sonar_helpers import CAPTURE, capture_packets  # noqa: E402
 

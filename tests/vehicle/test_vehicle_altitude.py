@@ -50,7 +50,7 @@ def test_the_simulators_autopilot_reports_the_seabed_below_it():
         n, e, d = sim.vehicle.state().position_ned
         truth = float(sim.world.seabed.depth_at([n], [e])[0] - d)
         assert 0.5 < truth < 6.0  # the emulator put the vehicle at its start, the surface
-        (msg,) = telemetry.build(emu, "DISTANCE_SENSOR")
+        (msg,) = telemetry.build(emu.mav, emu.snapshot(altitude=True), "DISTANCE_SENSOR")
         assert msg.orientation == 25 and msg.current_distance == round(truth * 100)
         dec = TelemetryDecoder()
         dec.feed(_from_autopilot(msg), 10)
@@ -61,4 +61,5 @@ def test_the_simulators_autopilot_reports_the_seabed_below_it():
     finally:
         sim.close()
     # a vehicle model that knows no seabed (the standalone emulator's kinematic model) sends none
-    assert telemetry.build(ArduSubEmulator([]), "DISTANCE_SENSOR") == []
+    bare = ArduSubEmulator([])
+    assert telemetry.build(bare.mav, bare.snapshot(altitude=True), "DISTANCE_SENSOR") == []

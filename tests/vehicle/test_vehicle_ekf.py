@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from vehicle.config import EkfConfig
 from vehicle.ekf import PoseEkf
@@ -166,3 +167,35 @@ def test_boot_clock_stamps_a_burst_when_it_was_measured() -> None:
     assert [bc.stamp(5_400_000_000, ms) for ms in (1100, 1200, 1300)] == [5_100_000_000, 5_200_000_000, 5_300_000_000]
     assert bc.stamp(5_350_000_000, 1400) == 5_350_000_000  # a less delayed message moves the offset earlier
     assert bc.stamp(9_000_000_000, 10) == 9_000_000_000  # boot time went back: a reboot, learnt afresh
+
+
+def test_chi2_gates_match_scipy_and_the_prediction_matches_filterpy_bit_for_bit() -> None:
+    """The EKF imports neither scipy nor filterpy (start-up CPU, issue #13): its own gates and prediction must
+    be theirs. Gates: scipy.stats.chi2.ppf to 1e-13; prediction: filterpy's KalmanFilter.predict exactly."""
+    import subprocess
+    import sys
+
+    from filterpy.kalman import KalmanFilter
+    from scipy.stats import chi2
+
+    from vehicle.ekf import _Filter, chi2_quantile
+
+    for p in [*np.linspace(0.51, 0.99999, 50), 0.9, 0.99, 0.999, 0.9999]:
+        for k in (1, 2, 3):
+            assert chi2_quantile(float(p), k) == pytest.approx(float(chi2.ppf(float(p), k)), rel=1e-13, abs=0)
+    rng = np.random.default_rng(3)
+    ours, theirs = _Filter(7), KalmanFilter(dim_x=7, dim_z=1)
+    a = rng.normal(size=(7, 7))
+    x0 = rng.normal(size=(7, 1))
+    ours.P, theirs.P = a @ a.T, a @ a.T
+    ours.x, theirs.x = x0.copy(), x0.copy()
+    for _ in range(200):
+        F = np.eye(7)
+        F[0, 3] = F[1, 4] = F[2, 5] = rng.uniform(0.001, 1.0)
+        Q = np.diag(rng.uniform(0, 0.1, 7))
+        ours.predict(F=F, Q=Q)
+        theirs.predict(F=F, Q=Q)
+        assert np.array_equal(ours.x, theirs.x) and np.array_equal(ours.P, theirs.P)
+    code = "import sys, vehicle.ekf; print(sorted(m for m in ('scipy', 'filterpy') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

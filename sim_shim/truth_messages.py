@@ -2,7 +2,7 @@
 `sim/world_maps` (foxglove.Grid in frame `world`) and, for the truth front end, `perception/bev` (the
 camera view's geometry labels as perception's foxglove.Grid in frame `bev`).
 
-The Grid follows the mission's map/* grids exactly (mission/convert.py `map_grid`): x (north) along columns,
+The Grid follows the mission's map/* grids exactly (mission/bus_messages.py `map_grid`): x (north) along columns,
 y (east) along rows, origin at the map corner (x_min, y_min), float32 cells; here with two fields per cell,
 `structure` at offset 0 and `target` at offset 4 (cell_stride 8), as bus/bev_grid.py packs several fields.
 """
@@ -13,6 +13,7 @@ import numpy as np
 
 from bus import bev_grid
 from bus.bev_grid import DEFAULT_GRID, BevGrid
+from sim_shim.truth import world_maps
 from sim_shim.worlds.model import World
 
 
@@ -42,8 +43,6 @@ def world_maps_grid(stamp_ns: int, world: World, cell_m: float = 0.1):  # type: 
     """The true structure and target maps of the world (truth.world_maps, indexed [north, east])."""
     from foxglove_schemas_protobuf.Grid_pb2 import Grid
     from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
-
-    from sim_shim.truth import world_maps
 
     maps = world_maps(world, cell_m)
     names = ("structure", "target")

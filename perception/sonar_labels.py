@@ -1,0 +1,219 @@
+"""`aquabev dataset from-recording REC.mcap --out DIR`: BEV labels from the sonar, for training in the field.
+
+The uScenes way: the sonar returns of the frames around each camera frame (within `window_s` of its stamp),
+each placed in the world with the recorded pose at its own stamp, are accumulated in the `bev` frame of the
+camera frame (bus/bev_grid.py; the camera at the `tf` mount, the vehicle's heading at the image's stamp). The
+chain and the rules are perception/sonar_eval.py's, so a label means what `aquabev eval sonar` scores:
+
+- structure: a cell holding a return at least the structure clearance above the local seabed (fit_floor, fitted
+  per sonar frame to its own returns and anchored by `vehicle/state` depth + altitude);
+- observability: a cell holding any return, or crossed by a return's ray less than CARVE_M above the floor
+  (sonar_eval.observed_cells);
+- target: none (the sonar cannot tell a target from structure); the manifest says which fields hold labels.
+
+Both are kept inside the camera's horizontal field of view (BevGrid.in_fov). Written in the dataset format of
+`aquabev sim dataset` (sim_shim/dataset.py; read by perception/training/dataset.py): per frame the recorded
+JPEG, a depth .npy of zeros (no true depth in the field: the distillation teacher has nothing to learn from),
+the labels .npz (structure, target, observability, uint8), the pose; then manifest.json. The frames of the
+last `val_fraction` of the recording form the val split, the rest train. numpy only, no torch.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bus import frames
+from bus.bev_grid import DEFAULT_GRID, BevGrid
+from perception import sonar_eval as se
+from sim_shim.config import SimConfig
+
+WINDOW_S = 2.0  # sonar frames within this of the camera frame's stamp are accumulated
+LABEL_FIELDS = ("structure", "observability")  # the fields these labels hold; target is all zeros
+
+
+class SonarLabelError(ValueError):
+    """A recording or output folder that cannot be used; str() is the one-line reason."""
+
+
+def _sonar_frames(
+    rec: se.Recording, clearance_m: float
+) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]]:
+    """Per sonar frame with a pose: (stamp, world points (N, 3) finite, origin, floor coef, structure mask)."""
+    out = []
+    for stamp, pts in rec.sonar:
+        pose = rec.poses.at(stamp)
+        if pose is None:
+            continue
+        world, origin = se.sonar_world(rec, pts, pose, stamp)
+        world = world[np.isfinite(world).all(axis=1)]
+        under = float(np.interp(stamp, *rec.floor)) if rec.floor[0].size else None
+        coef = se.fit_floor(world, origin, under, clearance_m)
+        if coef is None:
+            structure = np.ones(len(world), bool)
+        else:
+            floor = se._design(world[:, 0] - origin[0], world[:, 1] - origin[1]) @ coef
+            structure = floor - world[:, 2] >= clearance_m
+        out.append((stamp, world, origin, coef, structure))
+    return out
+
+
+def labels_at(
+    rec: se.Recording,
+    sonar: list[Any],
+    stamp: int,
+    grid: BevGrid = DEFAULT_GRID,
+    window_s: float = WINDOW_S,
+    carve_m: float = se.CARVE_M,
+) -> dict[str, np.ndarray] | None:
+    """The labels of the camera frame at `stamp` (None: no pose there, or no sonar frame within the window)."""
+    pose = rec.poses.at(stamp)
+    if pose is None:
+        return None
+    cam = se.camera_origin(rec, pose, stamp)
+    w_ns = int(window_s * 1e9)
+    structure = np.zeros(grid.shape, bool)
+    observed = np.zeros(grid.shape, bool)
+    used = 0
+    for s_ns, world, origin, coef, st in sonar:
+        if abs(s_ns - stamp) > w_ns:
+            continue
+        used += 1
+        observed |= se.observed_cells(grid, world, origin, coef, cam, pose.yaw, carve_m)
+        bx, by = frames.world_to_bev(world[st, 0], world[st, 1], cam[0], cam[1], pose.yaw)
+        row, col, ok = grid.cell_of(bx, by)
+        structure[row[ok], col[ok]] = True
+    if not used:
+        return None
+    fov = grid.in_fov()
+    structure &= fov
+    observed = (observed | structure) & fov
+    return {
+        "structure": structure.astype(np.uint8),
+        "target": np.zeros(grid.shape, np.uint8),
+        "observability": observed.astype(np.uint8),
+    }
+
+
+def build(
+    path: Path,
+    out: Path,
+    window_s: float = WINDOW_S,
+    stride: int = 1,
+    val_fraction: float = 0.2,
+    grid: BevGrid = DEFAULT_GRID,
+    clearance_m: float = se.CLEARANCE_M,
+    carve_m: float = se.CARVE_M,
+) -> dict[str, Any]:
+    """Write the dataset for recording `path` under `out` (created; must be empty if it exists); the manifest."""
+    import cv2
+
+    if not path.is_file():
+        raise SonarLabelError(f"{path}: no such recording")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise SonarLabelError(f"--out: {out} exists and is not an empty folder")
+    if not (window_s > 0 and math.isfinite(window_s)):
+        raise SonarLabelError(f"--window {window_s}: expected a positive number of seconds")
+    if stride < 1:
+        raise SonarLabelError(f"--stride {stride}: must be >= 1")
+    if not 0.0 <= val_fraction < 1.0:
+        raise SonarLabelError(f"--val-fraction {val_fraction}: expected 0 <= F < 1")
+    try:
+        rec = se.read(path, grid=grid, need_bev=False)
+    except se.SonarEvalError as e:
+        raise SonarLabelError(str(e)) from None
+    sonar = _sonar_frames(rec, clearance_m)
+    stamps = sorted(rec.images)[::stride]
+    name = path.stem
+    val_from = stamps[0] + (1.0 - val_fraction) * (stamps[-1] - stamps[0]) if stamps else 0
+    worlds = {"train": name, "val": f"{name}-val"}
+    entries: list[dict[str, Any]] = []
+    files: list[str] = []
+    shape_hw: tuple[int, int] | None = None
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        for stamp in stamps:
+            lab = labels_at(rec, sonar, stamp, grid, window_s, carve_m)
+            if lab is None:
+                continue
+            jpeg = rec.images[stamp]
+            img = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+            if img is None:
+                continue  # a damaged frame is skipped
+            shape_hw = img.shape[:2]
+            world = worlds["val"] if val_fraction > 0 and stamp >= val_from else worlds["train"]
+            index = len(entries)
+            (out / world).mkdir(exist_ok=True)
+            stem = f"{world}/{index:06d}"
+            names = {"rgb": f"{stem}.jpg", "depth": f"{stem}_depth.npy", "labels": f"{stem}_labels.npz"}
+            (out / names["rgb"]).write_bytes(jpeg)
+            np.save(out / names["depth"], np.zeros(img.shape[:2], np.float32))
+            np.savez_compressed(out / names["labels"], **lab)  # type: ignore[arg-type]
+            pose = rec.poses.at(stamp)
+            roll, pitch = se._attitude(rec, stamp)
+            entries.append(
+                {
+                    "world": world,
+                    "traj": 0,
+                    "index": index,
+                    "stamp_ns": int(stamp),
+                    **names,
+                    "pose": {
+                        "position": [float(pose.x), float(pose.y), float(pose.z)],  # type: ignore[union-attr]
+                        "yaw": float(pose.yaw),  # type: ignore[union-attr]
+                        "orientation": [float(x) for x in frames.quat_from_euler(roll, pitch, pose.yaw)],
+                    },
+                }
+            )  # type: ignore[union-attr]
+            files += list(names.values())
+        if not entries:
+            raise SonarLabelError(f"{path}: no camera frame has a pose and a sonar frame within {window_s:g} s")
+        cam = _camera(rec, shape_hw)
+        man = {
+            "version": 1,
+            "grid": asdict(grid),
+            "appearance": {"mode": "recorded", "recording": str(path)},
+            "labels": {
+                "source": "sonar",
+                "fields": list(LABEL_FIELDS),
+                "window_s": window_s,
+                "structure_clearance_m": clearance_m,
+                "carve_m": carve_m,
+                "floor": "fitted per sonar frame (perception/sonar_eval.py fit_floor)",
+                "depth": "none (zeros)",
+            },
+            "camera": cam,
+            "splits": {"train": [worlds["train"]], "val": [worlds["val"]] if val_fraction > 0 else [], "test": []},
+            "frames": entries,
+            "files": sorted(files + ["manifest.json"]),
+        }
+        (out / "manifest.json").write_text(json.dumps(man, indent=1))
+    except OSError as e:
+        raise SonarLabelError(f"{out}: cannot write: {e.strerror or e}") from None
+    return man
+
+
+def _camera(rec: se.Recording, shape_hw: tuple[int, int] | None) -> dict[str, Any]:
+    """The manifest's camera: the recorded camera/calibration, else the simulator camera's defaults scaled to
+    the image size."""
+    c = rec.calibration
+    if c is not None and len(c.K) == 9:
+        return {
+            "width": int(c.width),
+            "height": int(c.height),
+            "fx": float(c.K[0]),
+            "fy": float(c.K[4]),
+            "cx": float(c.K[2]),
+            "cy": float(c.K[5]),
+        }
+
+    cfg = SimConfig()
+    fx, fy, cx, cy = cfg.intrinsics()
+    h, w = shape_hw or (cfg.camera_height, cfg.camera_width)
+    sx, sy = w / cfg.camera_width, h / cfg.camera_height
+    return {"width": w, "height": h, "fx": fx * sx, "fy": fy * sy, "cx": cx * sx, "cy": cy * sy}
