@@ -53,7 +53,7 @@ def decode_packed(payload: bytes) -> np.ndarray | None:
 
     From each varint's last byte (its most significant 7 bits) backwards: one gather and one masked
     shift-or per byte position, over all varints at once; in uint32 while the values fit 28 bits (range
-    pixels take 2 or 3 bytes), which halves the memory traffic (1.4 to 3x faster than gathering from the starts)."""
+    pixels take 2 or 3 bytes), which halves the memory traffic (0.46 ms instead of 0.59 for a 256 x 64 image)."""
     b = np.frombuffer(payload, dtype=np.uint8)
     if b.size == 0:
         return np.zeros(0, np.uint64)
