@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import cv2
 import numpy as np
 
 from bus.messages import SimTruth, VehicleState
@@ -188,6 +189,10 @@ class Explorer:
         self.local_failures = 0  # consecutive MDDP cycles without an admissible rollout
         self.still_ticks = 0  # consecutive cycles MDDP chose to stand still short of the goal
         self.anchor: tuple[int, float, float] | None = None  # (since ns, x, y): where the vehicle has stayed
+        # the cells the vehicle's centre has flown through in this mission, and whether the way home follows
+        # them because the map has closed every other (see trail_corridor)
+        self.flown = np.zeros((self.maps.spec.nx, self.maps.spec.ny), dtype=np.uint8)
+        self.home_by_trail = False
         self.recovery: tuple[int, tuple[float, float]] | None = None  # (until ns, the comfortable cell)
         self.empty_decisions = 0  # decisions in a row that gave no acceptable waypoint
         self.scan_until_ns = 0  # turning on the spot until then (after an empty decision)
@@ -197,6 +202,10 @@ class Explorer:
         self.poses.add(stamp_ns, pose)
         if pose is not None:
             self.metrics.on_pose(pose.x, pose.y, self.active())
+            if self.active():
+                c = self.maps.spec.cell_of(pose.x, pose.y)
+                if c is not None:
+                    self.flown[c] = 1
             self.pose_ns = now
             self.vel_ne = vel_ne
             self._fuse_pending(stamp_ns)
@@ -328,8 +337,23 @@ class Explorer:
         mapped there was seen from afar, not invented in the near field. (Clearing the footprint, as before,
         erased a real structure the vehicle had drifted against, and MDDP then drove into it.) A vehicle inside
         the hull radius escapes: MDDP takes only rollouts that move it away (mission/mddp.py)."""
-        clr = clearance(self.maps.obstacles(), self.maps.spec.cell)
+        obstacles = self.maps.obstacles()
+        if self.home_by_trail:
+            obstacles = obstacles & ~self.trail_corridor()
+        clr = clearance(obstacles, self.maps.spec.cell)
         return clr, clr > self.cfg.mddp.hull_radius_m
+
+    def trail_corridor(self) -> np.ndarray:
+        """The cells within the hull radius plus `planner.path_margin_m` and a cell of where the vehicle's centre
+        has flown in this mission. On the way home, when the map has closed every way back (low rocks and corals
+        below the flight depth are structure to the 2D map: on L-1 a row of them 3 m from the start, mapped
+        only after the vehicle had flown over it, walled the start off and the vehicle spent the RETURNING
+        timeout searching for a gap), the way out is taken as free: the vehicle flew through it at this
+        depth. Anything mapped there is below the hull or was mapped after the vehicle passed through it."""
+        sp = self.maps.spec
+        r = int(math.ceil((self.cfg.mddp.hull_radius_m + self.cfg.planner.path_margin_m) / sp.cell)) + 1
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        return cv2.dilate(self.flown, kernel).astype(bool)
 
     def plan_space(self) -> np.ndarray:
         """Cells for the grid planner and the decisions: the hull radius plus `planner.path_margin_m`, as a
@@ -604,6 +628,14 @@ class Explorer:
             p = latest[1]
             start = self.maps.spec.cell_of(p.x, p.y)
             self.path = plan_path(free | disc(free.shape, start, 3), self.maps.spec, (p.x, p.y), self.home)
+            if self.path is None and not self.home_by_trail:
+                self._home_by_trail("no way home on the map")
+                self.head_home()
+
+    def _home_by_trail(self, why: str) -> None:
+        self.home_by_trail = True
+        self._count("home_by_trail")
+        self._log("info", f"RETURNING: {why}; home along the way the vehicle came (its trail is free at this depth)")
 
     def drive(
         self, now: int, pose: Pose2D, depth: float | None, goal: tuple[float, float] | None, returning: bool = False
@@ -635,7 +667,9 @@ class Explorer:
             if not returning:
                 self._leave_waypoint()
                 self.request_decision("stuck", now)
-            else:  # no progress home: plan the way home afresh on today's map
+            else:  # no progress home: plan the way home afresh on today's map, then along the way out
+                if not self.home_by_trail:
+                    self._home_by_trail("no progress towards home")
                 self.head_home()
         clr, _free = self.free_space()
         fwd = math.cos(pose.yaw) * self.vel_ne[0] + math.sin(pose.yaw) * self.vel_ne[1]

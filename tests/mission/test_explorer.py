@@ -249,3 +249,34 @@ def test_a_bev_frame_is_fused_from_the_camera_not_the_vehicles_centre() -> None:
         cx, cy = x.maps.spec.center(ix, iy)
         r = DEFAULT_GRID.cell_m  # the BEV cell's own size
         assert abs(float(cx.mean()) - 1.0) < r and abs(float(cy.mean()) - (3.0 + 2.0 + offset[0])) < r, (cx, cy)
+
+
+def test_a_way_home_the_map_has_closed_is_flown_back_along_the_vehicles_own_trail() -> None:
+    """L-1 with aquabev-nav: a row of low rocks 3 m from the start, below the flight depth but structure to the 2D
+    map, was mapped after the vehicle had flown over it; the start was walled off and the vehicle spent the whole
+    RETURNING timeout looking for a gap. With no way home on the map, the way the vehicle came is taken as free."""
+    r = Rig()
+    r.start()
+    x = r.x
+    sp = x.maps.spec
+    for i in range(26):  # out along y = 0 to x = 5 m
+        r.at = (0.2 * i, 0.0, 0.0)
+        r.step()
+    a, b, _ = sp.index(2.5, -10.0)
+    c, d, _ = sp.index(3.5, 10.0)
+    x.maps.structure[int(a) : int(c) + 1, int(b) : int(d) + 1] = 1.0  # a wall across the whole map, mapped now
+    x.maps.explored[:] = 1.0
+    x.flown[:] = 0
+    x.head_home()  # without a trail: no way home at all
+    assert x.path is None and x.home_by_trail
+    x.home_by_trail = False
+    for i in range(26):
+        x.flown[sp.cell_of(0.2 * i, 0.0)] = 1
+    x.head_home()
+    assert x.home_by_trail and x.path is not None
+    assert math.hypot(x.path[-1][0] - x.home[0], x.path[-1][1] - x.home[1]) < 0.2
+    crossing = x.path[(x.path[:, 0] > 2.4) & (x.path[:, 0] < 3.6)]
+    assert len(crossing) and np.abs(crossing[:, 1]).max() < 0.3  # through the wall only where the vehicle flew
+    clr, _ = x.free_space()
+    assert clr[sp.cell_of(3.0, 0.0)] > x.cfg.mddp.hull_radius_m + x.cfg.planner.path_margin_m
+    assert clr[sp.cell_of(3.0, 2.0)] == 0.0  # the rest of the wall stands
