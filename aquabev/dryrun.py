@@ -64,6 +64,14 @@ def port_overrides() -> dict[str, Any]:
     }
 
 
+def sonar_in_barrier(base: profile_mod.Profile, opts: DryRunOptions) -> bool:
+    """Synchronous with the sonar on: the simulator embeds the Sonar 3D-15 emulator and the profile runs the
+    driver (both after the run's own overrides, so a test that turns the sonar off leaves it out)."""
+    sim = profile_mod.merge(profile_mod.to_dict(base.sim), (opts.extra or {}).get("sim", {}))  # type: ignore[attr-defined]
+    driver = any(p.module == "sonar_driver" and p.enabled for p in base.processes)
+    return bool(sim.get("sonar_emulator")) and driver and getattr(base, "sonar", None) is not None
+
+
 def overrides(opts: DryRunOptions, base: profile_mod.Profile) -> dict[str, Any]:
     rec = str((opts.out_dir / "recording.mcap").resolve())
     truth_bev = opts.frontend == "truth"
@@ -93,6 +101,9 @@ def overrides(opts: DryRunOptions, base: profile_mod.Profile) -> dict[str, Any]:
                 nodes.append("vehicle")  # its MAVLink path inside the barrier too ([vehicle].sync)
                 nodes.append(SYNC_NODE)  # the mission starts at a set simulated time (DryRun.on_sync)
                 over = profile_mod.merge(over, {"vehicle": {"sync": True}})
+            if sonar_in_barrier(base, opts):  # the sonar's UDP path too ([sonar].sync)
+                nodes.append("sonar_driver")
+                over = profile_mod.merge(over, {"sonar": {"sync": True}})
             over = profile_mod.merge(over, {"sim": {"sync_nodes": nodes}})
     if base.perception is not None and not truth_bev:  # type: ignore[attr-defined]
         over["perception"] = {"frontend": opts.frontend, "sync": opts.sync}
@@ -103,7 +114,10 @@ def overrides(opts: DryRunOptions, base: profile_mod.Profile) -> dict[str, Any]:
             "sync": opts.sync,
             "maps": {"state_dir": str((opts.out_dir / "mission").resolve())},
         }
-    return profile_mod.merge(over, opts.extra) if opts.extra else over
+    out = profile_mod.merge(over, opts.extra) if opts.extra else over
+    if out.get("sonar", {}).get("sync") and "sonar_driver" not in out.get("sim", {}).get("sync_nodes", []):
+        out = profile_mod.merge(out, {"sonar": {"sync": False}})  # extra took the driver out of the barrier
+    return out
 
 
 def finish_recording(rec: Path) -> int:

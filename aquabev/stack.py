@@ -62,6 +62,9 @@ class LauncherConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     sigterm_timeout_s: float = 3.0
     state_period_s: float = 1.0
     abort_on_budget: bool = True
+    # topics the profile's processes need that come from outside its process table (a camera, a peer's
+    # stack): `aquabev up` checks every other required input has a producer in the table (aquabev/graph.py)
+    external_inputs: list[str] = []
 
 
 class Profile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):

@@ -121,7 +121,8 @@ class SyncAck(Struct):
     vehicle with `phase` "pose" once its nav/pose of the frame is out; and the vehicle's answer after the
     mission's (`phase` "", `mavlink_packets` its link has sent the emulator so far), given once the vehicle has
     handled as many of the mission's calls and setpoints as the mission's answer says it made (`vehicle_calls`,
-    `setpoints`: they come on other channels, in no set order with this one)."""
+    `setpoints`: they come on other channels, in no set order with this one). With the sonar in the barrier the
+    request also carries `sonar_datagrams`, answered by the sonar driver with `phase` "sonar" (see below)."""
 
     node: str
     stamp_ns: int
@@ -131,6 +132,11 @@ class SyncAck(Struct):
     boot_ns: int = 0
     vehicle_calls: int = -1  # the mission's answer: vehicle calls (arm, mode...) it has made so far (-1: not told)
     setpoints: int = -1  # the mission's answer: cmd/setpoint messages it has published so far (-1: not told)
+    # The sonar's UDP path (docs/architecture.md, synchronous mode): the request's datagrams the simulator's
+    # Sonar 3D-15 emulator has sent the driver so far, and the driver's answer (`node` "sonar_driver", `phase`
+    # "sonar") with the datagrams it has received and the sonar/points it has published so far (-1: not told).
+    sonar_datagrams: int = -1
+    sonar_points: int = -1
 
 
 class SimClock(Struct):

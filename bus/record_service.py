@@ -20,12 +20,28 @@ from typing import Any
 from bus import codec, topics
 from bus import profile as profile_mod
 from bus.clock import Clock
+from bus.node import Invocation, run
 from bus.recorder import McapRecorder
 from bus.service import Service
 from bus.session import Bus
 
 
 class RecorderService(Service):
+    command = "bus.record_service"
+    description = "Record the bus to MCAP."
+    input_errors = (ValueError,)  # a topic not in the catalog
+    # Subscribes to everything (`**`, raw, through the session: no declared topic list). It declares no input,
+    # so a recorder alone needs nothing; its own log and health are the only things it publishes.
+
+    @classmethod
+    def add_arguments(cls, ap: argparse.ArgumentParser) -> None:
+        ap.add_argument("out", help="output .mcap file")
+        ap.add_argument("--topics", nargs="+", help="topic names (default: every recorded catalog topic)")
+
+    @classmethod
+    def create(cls, inv: Invocation, bus: Bus | None, clock: Clock, config: Any) -> RecorderService:
+        return cls(inv.args.out, inv.args.topics, bus, clock, config, raw=inv.data)
+
     def __init__(
         self,
         out: str,
@@ -33,10 +49,11 @@ class RecorderService(Service):
         bus: Bus | None = None,
         clock: Clock | None = None,
         config: Any = None,
+        raw: dict[str, Any] | None = None,
     ):
         # The profile goes into the recording: the one injected as is, else the file as written with the tables
         # every process shares resolved (the recorder reads no component's tables: bus/ imports no component).
-        raw: dict[str, Any] | None = None
+        # `raw`: the file as written, when the caller (bus/node.py) has read it already.
         if config is None:
             config, raw, _path = profile_mod.load_with_data(None, self.profile_tables)
         super().__init__("recorder", bus, clock, config)
@@ -101,13 +118,5 @@ def output_path(out: str, now: float | None = None) -> Path:
     return p
 
 
-def main(argv: list[str] | None = None, bus: Bus | None = None, clock: Clock | None = None, config: Any = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bus.record_service", description="Record the bus to MCAP.")
-    ap.add_argument("out", help="output .mcap file")
-    ap.add_argument("--topics", nargs="+", help="topic names (default: every recorded catalog topic)")
-    args = ap.parse_args(argv)
-    return RecorderService(args.out, args.topics, bus, clock, config).run()
-
-
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(run(RecorderService))

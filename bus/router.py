@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import argparse
-import signal
-import sys
 import threading
+from typing import Any
 
-from bus import profile as profile_mod
 from bus.config import BusConfig
-from bus.session import BusError, open_session
+from bus.node import Invocation, Node, run
+from bus.session import open_session
 
 
 class Router:
@@ -21,24 +19,32 @@ class Router:
         self.session.close()
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bus.router", description="Run the stack's Zenoh router.")
-    ap.add_argument("--profile", default=None, help="profile name or path (default: $AQUABEV_PROFILE or sim)")
-    args = ap.parse_args(argv)
-    try:
-        prof = profile_mod.load(args.profile)
-        router = Router(prof.bus)
-    except (profile_mod.ProfileError, BusError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    done = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: done.set())
-    signal.signal(signal.SIGTERM, lambda *_: done.set())
-    print(f"router listening on {prof.bus.router}", flush=True)
-    done.wait()
-    router.close()
-    return 0
+class RouterNode(Node):
+    """`python -m bus.router`: the router as a node of bus/node.py (the launcher embeds `Router` instead)."""
+
+    command = "bus.router"
+    description = "Run the stack's Zenoh router."
+
+    def __init__(self, config: Any):
+        self.config = config
+        self.router = Router(config.bus)
+        self._done = threading.Event()
+
+    @classmethod
+    def create(cls, inv: Invocation, bus: Any, clock: Any, config: Any) -> RouterNode:
+        return cls(config)
+
+    def run(self) -> int:
+        print(f"router listening on {self.config.bus.router}", flush=True)
+        try:
+            self._done.wait()
+        finally:
+            self.router.close()
+        return 0
+
+    def stop(self) -> None:
+        self._done.set()
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(run(RouterNode))

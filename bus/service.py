@@ -1,15 +1,18 @@
 """The service base: session, liveliness, logs, health, timers, clean stop. Components subclass it.
 
 Zenoh callbacks only decode and enqueue; all component code runs on the service's own loop thread
-(`run()`), so a core never races with itself. `main(bus=None, clock=None, config=None)` of each service
-builds one of these, letting tests inject a bus, a clock and a profile.
+(`run()`), so a core never races with itself.
+
+Every service starts through bus/node.py's `run(S, argv, bus, clock, config)` (tests inject a bus, a clock
+and a profile there; its hooks have their defaults here, on `Node`) and declares
+the topics it subscribes and publishes and the queryables it serves (`subscribes`, `subscribes_optional`,
+`publishes`, `queryables`): `subscribe`, `publish` and `queryable` refuse anything else (UndeclaredTopic).
 """
 
 from __future__ import annotations
 
 import logging
 import queue
-import signal
 import sys
 import threading
 import time
@@ -21,6 +24,7 @@ from typing import Any, ClassVar
 from bus import messages, topics
 from bus import profile as profile_mod
 from bus.clock import Clock, FollowedClock, WallClock
+from bus.node import Node, UndeclaredTopic, stop_on_signals
 from bus.session import Bus
 
 LOG_LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
@@ -57,7 +61,7 @@ class _Timer:
         self.next_ns: int | None = None
 
 
-class Service:
+class Service(Node):
     """Base of every component service."""
 
     # The profile tables this service reads besides the common ones ({key: struct}): with no `config`
@@ -81,6 +85,8 @@ class Service:
         self.last_error = ""
         self.state = "ok"
         self.logger = logging.getLogger(name)
+        self._inputs = frozenset(self.inputs()) | {"sim/clock"}
+        self._outputs = frozenset(self.publishes) | {topics.log_topic(name), topics.health_topic(name)}
         self.bus.declare_alive(name)
         self._log_pub = self.bus.publisher(topics.log_topic(name))
         self.every(1.0 / topics.HEALTH_RATE_HZ, self.publish_health, wall=True)
@@ -93,6 +99,8 @@ class Service:
     # --- inputs -------------------------------------------------------------------------------
     def subscribe(self, topic: str, handler: Callable[[Any], None], latest_only: bool = False) -> None:
         """Call handler(msg) on the service loop for each message; latest_only keeps just the newest."""
+        if topic not in self._inputs:
+            self._undeclared("subscribes to", topic, "subscribes")
         meter = self.rates.setdefault(topic, RateMeter())
 
         def on_msg(name: str, msg: Any, recv_ns: int) -> None:
@@ -122,6 +130,8 @@ class Service:
 
     def queryable(self, name: str, handler: Callable[[dict[str, Any]], dict[str, Any]]) -> None:
         """Serve a request on the service loop (so it never races the core); replies JSON."""
+        if name not in self.queryables:
+            self._undeclared("serves", name, "queryables")
 
         def on_query(body: dict[str, Any]) -> dict[str, Any]:
             done = threading.Event()
@@ -146,7 +156,15 @@ class Service:
 
     # --- outputs ------------------------------------------------------------------------------
     def publish(self, topic: str, msg: Any) -> None:
+        if topic not in self._outputs:
+            self._undeclared("publishes", topic, "publishes")
         self.bus.publish(topic, msg)
+
+    def _undeclared(self, verb: str, name: str, attr: str) -> None:
+        cls = type(self).__name__
+        raise UndeclaredTopic(
+            f"service {self.name!r} ({cls}) {verb} {name!r}, which {cls}.{attr} does not declare"
+        )
 
     def count(self, counter: str, n: int = 1) -> None:
         self.counters[counter] = self.counters.get(counter, 0) + n
@@ -250,16 +268,11 @@ class Service:
         self._wake()
 
     def install_signal_handlers(self) -> None:
-        def handler(signum: int, _frame: Any) -> None:
-            self.stop()
-
-        signal.signal(signal.SIGINT, handler)
-        signal.signal(signal.SIGTERM, handler)
+        stop_on_signals(self.stop)
 
     def run(self) -> int:
         self._loop_thread = threading.current_thread()
-        if threading.current_thread() is threading.main_thread():
-            self.install_signal_handlers()
+        self.install_signal_handlers()  # main thread only (bus/node.py)
         self.log("info", f"{self.name} started")
         self._call(self.on_start)
         try:

@@ -29,6 +29,7 @@ from mission.executor import ACTIVE, MissionParams, State
 from mission.explorer import Command, Explorer, Outputs, run_decision
 from mission.targets import TargetTracker, Track
 from mission.verifier import Decision
+from sonar_driver.config import SonarConfig
 from vehicle.config import VehicleConfig
 
 SERVICE = "mission"
@@ -96,7 +97,22 @@ def parse_start(body: dict[str, Any], cfg: MissionConfig) -> MissionParams:
 
 class MissionService(Service):
     # [vehicle] for its `sync` only: in synchronous mode the mission answers a frame after the vehicle
-    profile_tables = {"mission": MissionConfig, "vehicle": VehicleConfig}
+    # [sonar] for its `sync` only: with the sonar inside the barrier a frame's step waits for its sonar/points
+    profile_tables = {"mission": MissionConfig, "vehicle": VehicleConfig, "sonar": SonarConfig}
+    description = (
+        "Run the CORAL exploration service: world maps from perception/bev, nav/pose and sonar/points; the target"
+        " chain; the high-level planner and verifier; the MDDP local planner on cmd/setpoint; and the"
+        " mission/cmd/{start,abort,pause,resume,status} queryables."
+    )
+    subscribes = ("nav/pose", "perception/bev", "vehicle/state")
+    # the sonar's structure is fused when there is one; sim/truth: coverage of the true targets (simulator)
+    subscribes_optional = ("sonar/points", "sim/truth", "sim/sync")
+    publishes = (
+        "cmd/setpoint", "mission/plan", "mission/status", "map/structure", "map/target", "map/explored", "sim/sync",
+    )
+    queryables = (
+        "mission/cmd/start", "mission/cmd/abort", "mission/cmd/pause", "mission/cmd/resume", "mission/cmd/status",
+    )
 
     def __init__(self, bus: Bus | None = None, clock: Clock | None = None, config: Any = None):
         super().__init__(SERVICE, bus, clock, config)
@@ -115,14 +131,23 @@ class MissionService(Service):
         self._maps_saved: tuple[Any, ...] | None = None  # (mission, maps object, its version) on disk
         self.subscribe("nav/pose", self.on_pose)
         self.subscribe("perception/bev", self.on_bev)
-        self.subscribe("sonar/points", self.on_sonar, latest_only=True)
+        # synchronous: every cloud, in order (the newest only would depend on how fast the mission runs)
+        self.subscribe("sonar/points", self.on_sonar, latest_only=not c.sync)
         # synchronous, in order with nav/pose and perception/bev: the frame's step sees the state of its frame
         self.subscribe("vehicle/state", self.on_vehicle, latest_only=not c.sync)
-        self.subscribe("sim/truth", self.on_truth, latest_only=True)
+        # synchronous: in order, each applied at the step of the next frame (see sync_step)
+        self.subscribe("sim/truth", self.on_truth, latest_only=not c.sync)
+        self._truths: list[SimTruth] = []
         if c.sync:
             self.subscribe("sim/sync", self.on_sync)
             # the vehicle inside the barrier too ([vehicle].sync): a frame's step waits for its pose and state
             self._wait_vehicle = bool(getattr(getattr(self.profile, "vehicle", None), "sync", False))
+            # the sonar inside the barrier too ([sonar].sync): the clouds the driver had published before a frame
+            # (its pre-frame answer says how many) are fused right before that frame's step, in order
+            self._wait_sonar = bool(getattr(getattr(self.profile, "sonar", None), "sync", False))
+            self._sonar_rx: list[tuple[int, np.ndarray | None]] = []  # received, not fused yet (None: bad)
+            self._sonar_fused = 0  # clouds fused (or given up on) so far
+            self._sonar_ack = (0, 0)  # the driver's newest pre-frame answer: (frame stamp, clouds published)
             self._due: list[tuple[int, float]] = []  # frames to step: (stamp, wall time they came)
             self._pose_stamp = self._state_stamp = 0
             self.every(0.05, self._step_due, wall=True)  # a pose that never comes: step after SYNC_WAIT_S
@@ -170,22 +195,48 @@ class MissionService(Service):
         if msg.node == "perception" and not msg.published:
             self._due.append((msg.stamp_ns, time.monotonic()))
             self._step_due()
+        elif msg.node == "sonar_driver" and msg.phase == "sonar" and msg.stamp_ns > self._sonar_ack[0]:
+            if msg.sonar_points < self._sonar_ack[1]:  # a new driver process counts from 0: count from it
+                self.count("sonar_driver_restarts")
+                self._fuse_sonar(self._sonar_fused + len(self._sonar_rx))
+                self._sonar_fused = msg.sonar_points
+            self._sonar_ack = (msg.stamp_ns, msg.sonar_points)
+            self._step_due()
 
     def _step_due(self) -> None:
         """Synchronous: step each frame once the vehicle's nav/pose and vehicle/state of it are in (they come on
-        their own Zenoh threads, in no set order with the frame), or after SYNC_WAIT_S without them (counted)."""
+        their own Zenoh threads, in no set order with the frame), and with the sonar in the barrier the driver's
+        answer to the frame and the sonar/points it counts, or after SYNC_WAIT_S without them (counted)."""
         while self._due:
             stamp, since = self._due[0]
             if self._wait_vehicle and min(self._pose_stamp, self._state_stamp) < stamp:
                 if time.monotonic() - since < SYNC_WAIT_S:
                     return
                 self.count("sync_pose_timeouts")
+            if self._wait_sonar:
+                ack_stamp, clouds = self._sonar_ack
+                if ack_stamp < stamp or self._sonar_fused + len(self._sonar_rx) < clouds:
+                    if time.monotonic() - since < SYNC_WAIT_S:
+                        return
+                    self.count("sync_sonar_timeouts")
+                self._fuse_sonar(clouds if ack_stamp >= stamp else self._sonar_fused)
             self._due.pop(0)
             self.sync_step(stamp)
+
+    def _fuse_sonar(self, upto: int) -> None:
+        """Synchronous: fuse the received clouds, in order, until `upto` have been (those the driver published
+        before the frame; a later one waits for the next frame's step)."""
+        while self._sonar_fused < upto and self._sonar_rx:
+            stamp, pts = self._sonar_rx.pop(0)
+            self._sonar_fused += 1
+            if pts is not None:
+                self.x.on_sonar(stamp, pts)
+        self._sonar_fused = max(self._sonar_fused, upto)  # lost on the way (a timeout): counted once, not waited for
 
     def sync_step(self, stamp_ns: int) -> None:
         """One camera frame in synchronous mode, on the frame's own time: targets re-clustered at the publish
         period, finished vehicle calls collected, the control step, then the answer the simulator waits for."""
+        self._apply_truths(stamp_ns)
         if stamp_ns >= self._next_targets_ns:
             self.x.update_targets()
             self._next_targets_ns = stamp_ns + int(1e9 / self.cfg.maps.publish_hz)
@@ -201,8 +252,13 @@ class MissionService(Service):
         except ValueError as e:
             self.count("sonar_bad")
             self.last_error = f"sonar/points: {e}"
-            return
-        self.x.on_sonar(msg.timestamp.ToNanoseconds(), pts)
+            pts = None
+        stamp = msg.timestamp.ToNanoseconds()
+        if self.cfg.sync and self._wait_sonar:  # fused at the step of the frame the driver counted it before
+            self._sonar_rx.append((stamp, pts))
+            self._step_due()
+        elif pts is not None:
+            self.x.on_sonar(stamp, pts)
 
     def on_vehicle(self, msg: VehicleState) -> None:
         self.x.on_vehicle(msg, self.clock.now_ns())
@@ -211,7 +267,17 @@ class MissionService(Service):
             self._step_due()
 
     def on_truth(self, msg: SimTruth) -> None:
-        self.x.on_truth(msg)
+        if self.cfg.sync:
+            self._truths.append(msg)
+        else:
+            self.x.on_truth(msg)
+
+    def _apply_truths(self, before_ns: int) -> None:
+        """Synchronous: the simulator's truth (coverage of the true targets, collisions) stamped before the frame,
+        in order. The truth of a frame's own tick goes out after its image and may or may not be in by its step,
+        so it waits for the next step: which frame first counts a target must not depend on delivery."""
+        while self._truths and self._truths[0].stamp_ns < before_ns:
+            self.x.on_truth(self._truths.pop(0))
 
     def _on_vehicle_token(self, sample: Any) -> None:
         """Zenoh's thread: the vehicle's token declared (PUT) or dropped (DELETE), onto the service loop in
@@ -451,8 +517,3 @@ class MissionService(Service):
         self._vehicle_token.undeclare()
         self._decider.shutdown(wait=False, cancel_futures=True)
         self._caller.shutdown(wait=False, cancel_futures=True)
-
-
-def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None) -> int:
-    svc = MissionService(bus, clock, config)
-    return svc.run()

@@ -1,7 +1,5 @@
-"""`python -m perception`: run the inference service."""
+"""`python -m perception`: bus/node.py's one entry point for the service (`--help` for its flags)."""
+from bus.node import run
+from perception.service import PerceptionService
 
-import sys
-
-from perception.service import main
-
-sys.exit(main())
+raise SystemExit(run(PerceptionService))

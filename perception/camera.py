@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import queue
-import sys
 import threading
 import time
 from typing import Any
@@ -32,11 +31,11 @@ from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 
 from bus import camera_msgs
-from bus import profile as profile_mod
 from bus.clock import Clock
-from bus.errors import ProfileError
+from bus.errors import UsageError
+from bus.node import Invocation, run
 from bus.service import Service
-from bus.session import Bus, BusError
+from bus.session import Bus
 from perception import rtp_source
 from perception.config import CameraConfig, PerceptionConfig
 
@@ -102,6 +101,28 @@ RTP_STATE = {"listening": "degraded", "receiving": "ok", "silent": "error", "fai
 
 class CameraService(Service):
     profile_tables = {"perception": PerceptionConfig}
+    command = "perception.camera"  # also when run as __main__
+    input_errors = (rtp_source.SourceError,)
+    publishes = ("camera/image", "camera/calibration")
+
+    @classmethod
+    def add_arguments(cls, ap: argparse.ArgumentParser) -> None:
+        ap.add_argument(
+            "--source",
+            help="override [perception.camera].source: device index, file, stream URL or rtp-h264://ADDR:PORT",
+        )
+
+    @classmethod
+    def check_arguments(cls, args: argparse.Namespace) -> None:
+        if args.source is not None and rtp_source.is_rtp(args.source):
+            try:
+                rtp_source.parse(args.source)  # before the profile and the bus: a bad --source is refused at once
+            except rtp_source.SourceError as e:
+                raise UsageError(f"--source: {e}") from None
+
+    @classmethod
+    def create(cls, inv: Invocation, bus: Bus | None, clock: Clock, config: Any) -> CameraService:
+        return cls(bus, clock, config, source=inv.args.source)
 
     def __init__(
         self,
@@ -242,31 +263,5 @@ class CameraService(Service):
         self.release()
 
 
-def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None, argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m perception.camera", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--profile", help="profile name or path (default: $AQUABEV_PROFILE, else sim)")
-    ap.add_argument(
-        "--source", help="override [perception.camera].source: device index, file, stream URL or rtp-h264://ADDR:PORT"
-    )
-    args = ap.parse_args(argv)
-    try:
-        if args.source is not None and rtp_source.is_rtp(args.source):
-            rtp_source.parse(args.source)  # before the bus: a bad --source is refused at once
-        if config is None and args.profile:
-            config = profile_mod.load(args.profile, CameraService.profile_tables)
-        svc = CameraService(bus, clock, config, source=args.source)
-    except ProfileError as e:
-        print(f"perception.camera: profile error: {e}", file=sys.stderr)
-        return 2
-    except rtp_source.SourceError as e:
-        print(f"perception.camera: --source: {e}", file=sys.stderr)
-        return 2
-    except BusError as e:
-        print(f"perception.camera: bus error: {e}", file=sys.stderr)
-        return 3
-    return svc.run()
-
-
 if __name__ == "__main__":
-    sys_exit = main()
-    raise SystemExit(sys_exit)
+    raise SystemExit(run(CameraService))

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -27,11 +26,10 @@ from typing import Any
 import msgspec
 
 from bus import messages
-from bus import profile as profile_mod
 from bus.clock import Clock
-from bus.errors import ProfileError
+from bus.node import Invocation
 from bus.service import Service
-from bus.session import Bus, BusError
+from bus.session import Bus
 from perception import camera_fit
 from perception.bev import BevCore, BevModel, FrameError, ModelError, stamp_of
 from perception.camera_fit import CameraFitError, Intrinsics
@@ -46,6 +44,23 @@ STREAM_TOPICS = {"image": "camera/image", "depth": "sim/depth", "segmentation": 
 
 class PerceptionService(Service):
     profile_tables = {"perception": PerceptionConfig}
+    subscribes = ("camera/image", "camera/calibration")
+    # the depth front ends: the simulator's truth images and the attitude; synchronous runs: sim/sync (published)
+    subscribes_optional = ("sim/depth", "sim/segmentation", "nav/pose")
+    publishes = ("perception/bev", "perception/latency", "sim/sync")
+
+    @classmethod
+    def add_arguments(cls, ap: argparse.ArgumentParser) -> None:
+        ap.add_argument("--model", help="ONNX model to serve (default: the profile's model for the front end)")
+        ap.add_argument(
+            "--frontend",
+            choices=["aquabev-nav", "aquabev", "depth", "oracle"],
+            help="override [perception].frontend (depth and oracle need the simulator's sim/segmentation)",
+        )
+
+    @classmethod
+    def create(cls, inv: Invocation, bus: Bus | None, clock: Clock, config: Any) -> PerceptionService:
+        return cls(bus, clock, config, model_path=inv.args.model, frontend=inv.args.frontend)
 
     def __init__(
         self,
@@ -191,26 +206,3 @@ class PerceptionService(Service):
         self.publish("perception/latency", messages.Latency(stamp_ns=stamp_of(msg), service=NAME, latency_ms=ms))
         self.count("frames")
         return True
-
-
-def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None, argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m perception", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--profile", help="profile name or path (default: $AQUABEV_PROFILE, else sim)")
-    ap.add_argument("--model", help="ONNX model to serve (default: the profile's model for the front end)")
-    ap.add_argument(
-        "--frontend",
-        choices=["aquabev-nav", "aquabev", "depth", "oracle"],
-        help="override [perception].frontend (depth and oracle need the simulator's sim/segmentation)",
-    )
-    args = ap.parse_args(argv)
-    try:
-        if config is None and args.profile:
-            config = profile_mod.load(args.profile, PerceptionService.profile_tables)
-        svc = PerceptionService(bus, clock, config, model_path=args.model, frontend=args.frontend)
-    except ProfileError as e:
-        print(f"perception: profile error: {e}", file=sys.stderr)
-        return 2
-    except BusError as e:
-        print(f"perception: bus error: {e}", file=sys.stderr)
-        return 3
-    return svc.run()

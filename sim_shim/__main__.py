@@ -1,7 +1,5 @@
-"""`python -m sim_shim`: the simulator service."""
+"""`python -m sim_shim`: bus/node.py's one entry point for the service (`--help` for its flags)."""
+from bus.node import run
+from sim_shim.service import SimService
 
-import sys
-
-from sim_shim.service import main
-
-sys.exit(main())
+raise SystemExit(run(SimService))

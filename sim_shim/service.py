@@ -9,7 +9,6 @@ Paced by the `[sim].speed` cap (0 = as fast as it can)."""
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from collections.abc import Callable
 from typing import Any
@@ -17,8 +16,8 @@ from typing import Any
 import numpy as np
 
 from bus import camera_msgs, messages
-from bus import profile as profile_mod
 from bus.clock import Clock, FollowedClock
+from bus.node import Invocation
 from bus.service import Service
 from bus.session import Bus
 from sim_shim.config import SimConfig, SimFaults
@@ -60,6 +59,48 @@ def fault_summary(f: SimFaults) -> str:
 
 class SimService(Service):
     profile_tables = {"sim": SimConfig}
+    description = "The simulator service: steps the MuJoCo world, owns simulated time and drives sim/clock."
+    input_errors = (WorldIdError, ValueError)
+    subscribes_optional = ("sim/sync",)  # synchronous mode: the answers to each frame
+    publishes = (
+        "sim/clock", "camera/image", "camera/calibration", "sim/truth", "sim/world_maps", "sim/depth",
+        "sim/segmentation", "perception/bev", "perception/latency", "sim/sync",
+    )
+
+    @classmethod
+    def add_arguments(cls, ap: argparse.ArgumentParser) -> None:
+        ap.add_argument("--world", help="world id, overriding [sim].world (e.g. L-3, pool)")
+        ap.add_argument("--speed", type=float, help="cap on sim time per wall time (1.0 real time, 0 unlimited)")
+        ap.add_argument("--autopilot", choices=["none", "ardusub"], help="overriding [sim].autopilot")
+        ap.add_argument("--mavlink", action="append", metavar="CONN",
+                        help="emulator MAVLink endpoint (repeatable), overriding [sim].autopilot_mavlink")
+
+    @classmethod
+    def configure(cls, config: Any, inv: Invocation) -> Any:
+        import msgspec
+
+        args = inv.args
+        sim_cfg = getattr(config, "sim", None) or SimConfig()
+        over: dict[str, Any] = {}
+        if args.world:
+            parse_world_id(args.world)
+            over["world"] = args.world
+        if args.speed is not None:
+            over["speed"] = args.speed
+        if args.autopilot is not None:
+            over["autopilot"] = args.autopilot
+        if args.mavlink:
+            over["autopilot_mavlink"] = args.mavlink
+        if over:
+            sim_cfg = msgspec.structs.replace(sim_cfg, **over)
+            sim_cfg.__post_init__()
+        config.sim = sim_cfg
+        parse_world_id(sim_cfg.world)
+        return config
+
+    @classmethod
+    def default_clock(cls, config: Any) -> Clock:
+        return FollowedClock("manual")  # the simulator sets its own time
 
     def __init__(self, bus: Bus | None = None, clock: Clock | None = None, config: Any = None,
                  command_source: CommandSource | None = None, start_ns: int | None = None):
@@ -75,11 +116,13 @@ class SimService(Service):
         self._cut_planned = self.cfg.faults.link_cut_at_s is not None and self.cfg.faults.link_cut_for_s > 0
         self._cut = False  # the MAVLink link is cut now ([sim.faults])
         self.sonar_emulator = None
+        self.sonar_source: ProviderSource | None = None
         if self.cfg.sonar_emulator:
             host, _, port = self.cfg.sonar_emulator.rpartition(":")
             rate = self.cfg.sonar_rate_hz
-            source = ProviderSource(self.sim.sonar, rate_hz=lambda _mode: rate)
-            self.sonar_emulator = Sonar3D15Emulator(source, http_host=host, http_port=int(port),
+            # shots on the grid of the casts (from the first step, tick()), whenever acoustics come on
+            self.sonar_source = ProviderSource(self.sim.sonar, rate_hz=lambda _mode: rate)
+            self.sonar_emulator = Sonar3D15Emulator(self.sonar_source, http_host=host, http_port=int(port),
                                                     faults=self.cfg.faults.sonar()).start(run_sender=False)
         # the truth front end's labeler (its surface samples are made once per world, here)
         self.labeler = ViewLabeler(self.sim.world, self.sim.model) if self.cfg.truth_bev else None
@@ -94,6 +137,16 @@ class SimService(Service):
         self._vehicle_packets: int | None = None  # packets the vehicle has sent the emulator, from its answer
         if self.vehicle_sync:
             self.autopilot.gate()  # type: ignore[union-attr]
+        # the sonar's UDP path inside the barrier: before each frame the driver has decoded every datagram sent
+        self.sonar_sync = "sonar_driver" in self.cfg.sync_nodes and self.sonar_emulator is not None
+        self._sonar_stamp = 0  # the newest frame the sonar driver has answered the pre-frame request of
+        self._sonar_lost = 0  # datagrams sent that the driver says it did not receive (logged when it grows)
+        self._sonar_sent = -1  # datagrams sent, as told in the newest request
+        self._pre_nodes = {"vehicle"} if self.vehicle_sync else set()
+        if self.sonar_sync:
+            self._pre_nodes.add("sonar_driver")
+        # who answers after the frame (the sonar driver answers only before it)
+        self._post_nodes = set(self.cfg.sync_nodes) - {"sonar_driver"}
         if self.cfg.sync_nodes:
             self.subscribe("sim/sync", self.on_sync)
         self.schedule = Schedule()
@@ -114,8 +167,26 @@ class SimService(Service):
                          f"truth BEV {'on (this process publishes perception/bev)' if self.labeler else 'off'}")
         if self.cfg.faults.any():
             self.log("warning", f"[sim.faults] injected: {fault_summary(self.cfg.faults)}")
-        if self.vehicle_sync:
-            self._wait_for_peers({"vehicle", "dry-run"} & set(self.cfg.sync_nodes))
+        if self._pre_nodes:
+            self._wait_for_peers({"vehicle", "dry-run", "sonar_driver"} & set(self.cfg.sync_nodes))
+        if self.sonar_sync:
+            self._wait_for_acoustics()
+
+    def _wait_for_acoustics(self) -> None:
+        """Synchronous with the sonar: the first step waits until the driver has configured the emulator and turned
+        its acoustics on (over HTTP, at whatever wall time), so every run shoots the same grid from its first
+        step and the mission starts with the same sonar history."""
+        emu = self.sonar_emulator
+        assert emu is not None
+        end = time.monotonic() + self.cfg.sync_timeout_s
+        while time.monotonic() < end and not self._stop.is_set():
+            with emu.state.lock:
+                if emu.destination() is not None:
+                    return
+            time.sleep(0.05)
+        self.count("sync_timeouts")
+        self.log("warning", f"the sonar driver did not turn the acoustics on in {self.cfg.sync_timeout_s:g} s:"
+                            " starting without them (the first shots will fall wherever they come)")
 
     def _wait_for_peers(self, names: set[str]) -> None:
         """Synchronous: the first packets and the first frame must not go out before the vehicle service is up
@@ -139,6 +210,8 @@ class SimService(Service):
                 self.sim.command = np.asarray(cmd, dtype=float)
         self.sim.step(self.tick_s)
         t = self.sim.t_ns
+        if self.sonar_source is not None and self.sonar_source.origin_ns is None:
+            self.sonar_source.origin_ns = t  # the first step: when the first cast is made (Schedule)
         if isinstance(self.clock, FollowedClock):
             self.clock.set_ns(t)
         if self.autopilot is not None and self._cut_planned:
@@ -146,7 +219,7 @@ class SimService(Service):
         speed = self.cfg.speed
         self.publish("sim/clock", messages.SimClock(stamp_ns=t, wall_ns=time.time_ns(), speed=speed or 0.0))
         if self._due("camera", self.cfg.camera_rate_hz):
-            if self.vehicle_sync:
+            if self._pre_nodes:
                 self.pre_frame(t)
             rgb, depth = self.sim.render_rgb()
             if self.cfg.truth_images:  # before camera/image, so a consumer pairing on its stamp has them
@@ -158,7 +231,7 @@ class SimService(Service):
             self.sim.update_coverage()
             self.frames += 1
             if self.cfg.sync_nodes:  # nothing more happens until every synchronous consumer has answered
-                self._await_stamp, self._awaiting = t, set(self.cfg.sync_nodes)
+                self._await_stamp, self._awaiting = t, set(self._post_nodes)
                 self._await_since = time.monotonic()
         if self._due("sonar", self.cfg.sonar_rate_hz):
             self.sim.cast_sonar()
@@ -195,24 +268,32 @@ class SimService(Service):
         self.count("truth_bev_frames")
 
     def pre_frame(self, t: int) -> None:
-        """Before the frame at t: tell the vehicle how many MAVLink packets the emulator has sent it, and wait
-        until it has taken them and published its nav/pose of t (so the mission's step of t uses that pose)."""
+        """Before the frame at t: tell the vehicle how many MAVLink packets the emulator has sent it, and the sonar
+        driver how many datagrams the Sonar 3D-15 emulator has sent it, and wait until the vehicle has taken its
+        packets and published its nav/pose of t (so the mission's step of t uses that pose) and the driver has
+        decoded its datagrams and published their sonar/points (so the mission fuses them before that step)."""
         emu = self.autopilot
-        assert emu is not None
-        req = messages.SyncAck(node=self.name, stamp_ns=t, phase="request", mavlink_packets=emu.packets_sent(),
-                               boot_ns=emu.boot_ns)
+        sent_sonar = self.sonar_emulator.sent if self.sonar_sync else -1  # type: ignore[union-attr]
+        req = messages.SyncAck(node=self.name, stamp_ns=t, phase="request",
+                               mavlink_packets=emu.packets_sent() if self.vehicle_sync else -1,  # type: ignore[union-attr]
+                               boot_ns=emu.boot_ns if emu is not None else 0, sonar_datagrams=sent_sonar)
+        self._sonar_sent = sent_sonar
         since = sent = time.monotonic()
         self.publish("sim/sync", req)
-        while self._pose_stamp < t and not self._stop.is_set():
-            super().spin_once(0.02)  # wakes as soon as the pose's answer is in the inbox; the timeout only paces
+        while not self._stop.is_set():
+            waiting = [n for n, got in (("vehicle", self._pose_stamp), ("sonar_driver", self._sonar_stamp))
+                       if n in self._pre_nodes and got < t]
+            if not waiting:
+                return
+            super().spin_once(0.02)  # wakes as soon as an answer is in the inbox; the timeout only paces
             # the resend and timeout checks below (it was 2 ms: 500 idle wake-ups a second of waiting)
-            if time.monotonic() - sent > 0.5:  # again: a vehicle that has just subscribed missed it
+            if time.monotonic() - sent > 0.5:  # again: a node that has just subscribed missed it
                 sent = time.monotonic()
                 self.publish("sim/sync", req)
             if time.monotonic() - since > self.cfg.sync_timeout_s:
                 self.count("sync_timeouts")
-                self.log("warning", f"no pose from the vehicle for the frame at {t} in {self.cfg.sync_timeout_s:g} s:"
-                                    " going on without it")
+                self.log("warning", f"no pre-frame answer from {waiting} for the frame at {t} in"
+                                    f" {self.cfg.sync_timeout_s:g} s: going on without it")
                 return
 
     def take_vehicle_packets(self) -> None:
@@ -229,6 +310,17 @@ class SimService(Service):
     def on_sync(self, msg: messages.SyncAck) -> None:
         if msg.phase == "pose":
             self._pose_stamp = max(self._pose_stamp, msg.stamp_ns)
+            return
+        if msg.phase == "sonar":
+            if msg.stamp_ns > self._sonar_stamp and msg.sonar_datagrams >= 0:
+                self._sonar_stamp = msg.stamp_ns
+                lost = self._sonar_sent - msg.sonar_datagrams
+                if lost > self._sonar_lost:  # UDP on loopback drops under extreme load: say so (counted)
+                    self.count("sonar_datagrams_lost", lost - self._sonar_lost)
+                    self.log("warning", f"the frame at {msg.stamp_ns}: the sonar driver has received"
+                                        f" {msg.sonar_datagrams} of the {self._sonar_sent} datagrams sent"
+                                        f" ({lost - self._sonar_lost} more lost)")
+                self._sonar_lost = max(self._sonar_lost, lost)
             return
         if msg.phase or msg.stamp_ns != self._await_stamp or msg.node not in self._awaiting:
             return  # our own request, or an answer to a frame no longer waited for
@@ -258,39 +350,3 @@ class SimService(Service):
         if self.sonar_emulator is not None:
             self.sonar_emulator.stop()
         self.sim.close()
-
-
-def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m sim_shim", description=__doc__)
-    ap.add_argument("--profile", help="profile name or path (default: $AQUABEV_PROFILE, else sim)")
-    ap.add_argument("--world", help="world id, overriding [sim].world (e.g. L-3, pool)")
-    ap.add_argument("--speed", type=float, help="cap on sim time per wall time (1.0 real time, 0 unlimited)")
-    ap.add_argument("--autopilot", choices=["none", "ardusub"], help="overriding [sim].autopilot")
-    ap.add_argument("--mavlink", action="append", metavar="CONN",
-                    help="emulator MAVLink endpoint (repeatable), overriding [sim].autopilot_mavlink")
-    args = ap.parse_args(sys.argv[1:] if bus is None else [])
-    import msgspec
-
-    try:
-        prof = config if config is not None else profile_mod.load(args.profile, SimService.profile_tables)
-        sim_cfg = getattr(prof, "sim", None) or SimConfig()
-        over: dict[str, Any] = {}
-        if args.world:
-            parse_world_id(args.world)
-            over["world"] = args.world
-        if args.speed is not None:
-            over["speed"] = args.speed
-        if args.autopilot is not None:
-            over["autopilot"] = args.autopilot
-        if args.mavlink:
-            over["autopilot_mavlink"] = args.mavlink
-        if over:
-            sim_cfg = msgspec.structs.replace(sim_cfg, **over)
-            sim_cfg.__post_init__()
-        prof.sim = sim_cfg
-        parse_world_id(sim_cfg.world)
-    except (profile_mod.ProfileError, WorldIdError, ValueError) as e:
-        print(f"sim_shim: {e}", file=sys.stderr)
-        return 2
-    svc = SimService(bus, clock, prof)
-    return svc.run()

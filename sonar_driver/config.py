@@ -58,6 +58,12 @@ class SonarConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     mount_xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mount_rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
     tf_period_s: float = 1.0
+    # the simulator's frame barrier ("sonar_driver" in [sim].sync_nodes; `aquabev dry-run` turns both on with the
+    # sonar, docs/architecture.md): stamps are the simulator's (the emulator's clock is the sim clock) and each
+    # pre-frame request is answered once its datagrams are decoded and their sonar/points out; the mission then
+    # fuses sonar/points in order, at the frame they belong to
+    sync: bool = False
+    inject_delay_s: float = 0.0  # tests only: sleep this long per datagram before decoding it (a slow or loaded driver)
 
     def __post_init__(self) -> None:
         if not self.host:
@@ -84,6 +90,8 @@ class SonarConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: expected a positive number, found {v}")
+        if not (math.isfinite(self.inject_delay_s) and 0 <= self.inject_delay_s <= 10):
+            raise ValueError(f"inject_delay_s: expected 0-10 s, found {self.inject_delay_s}")
         if self.http_retries < 0:
             raise ValueError(f"http_retries: expected 0 or more, found {self.http_retries}")
         if not 0 <= self.range_min_m < self.range_max_m:

@@ -9,7 +9,6 @@ core's counters, packets/s, latency, HTTP state; no valid packet for `degraded_a
 from __future__ import annotations
 
 import queue
-import sys
 import threading
 import time
 from typing import Any
@@ -28,6 +27,19 @@ from sonar_driver.range_messages import SonarCore
 from sonar_driver.receiver import Receiver, describe
 
 NAME = "sonar_driver"
+SYNC_WAIT_S = 5.0  # synchronous: wall seconds a pre-frame request waits for its datagrams (then: lost, counted)
+
+
+class SimTimeStamps:
+    """Synchronous mode's clock mapping: the simulator's Sonar 3D-15 emulator stamps its images on the sim clock,
+    which is the services' clock too, so a packet's stamp is its device time, whenever it was received (the
+    ClockMapper's smallest receive-minus-device offset would depend on when the datagrams were read)."""
+
+    offset_ns = 0
+    resets = 0
+
+    def map(self, device_ns: int, _local_ns: int) -> int:
+        return device_ns
 
 
 def mount_transform(cfg: SonarConfig, stamp_ns: int) -> FrameTransforms:
@@ -43,6 +55,13 @@ def mount_transform(cfg: SonarConfig, stamp_ns: int) -> FrameTransforms:
 
 class SonarDriver(Service):
     profile_tables = {"sonar": SonarConfig}
+    description = (
+        "Configure the Water Linked Sonar 3D-15 over HTTP, receive its UDP range images and publish"
+        " sonar/range_image, sonar/points and the sonar mount on tf. Settings: the profile's [sonar] table."
+    )
+    input_errors = (ValueError,)  # a profile without a [sonar] table
+    subscribes_optional = ("sim/sync",)  # synchronous ([sonar].sync): the simulator's pre-frame requests
+    publishes = ("sonar/range_image", "sonar/points", "tf", "sim/sync")
 
     def __init__(self, bus: Bus | None = None, clock: Clock | None = None, config: Any = None):
         prof = config if config is not None else profile_mod.load(None, self.profile_tables)
@@ -64,6 +83,14 @@ class SonarDriver(Service):
         self._bringup: threading.Thread | None = None
         self._configured_ns = 0  # wall time of the last successful bring-up
         self._last_packet_wall_ns = 0
+        # synchronous mode: datagrams decoded and sonar/points published so far, the request being answered
+        self._handled = self._points = 0
+        self._lost = 0  # datagrams the simulator sent that never came (a request that waited out SYNC_WAIT_S)
+        self._sync_req: tuple[int, int, float] | None = None  # (frame stamp, datagrams sent, wall deadline)
+        self._answered: messages.SyncAck | None = None
+        if cfg.sync:
+            self.core.clock = SimTimeStamps()  # type: ignore[assignment]
+            self.subscribe("sim/sync", self.on_sync)
         self.every(0.1, self._tick, wall=True)
         self.every(cfg.tf_period_s, self._publish_tf)
 
@@ -81,13 +108,58 @@ class SonarDriver(Service):
 
     def _handle(self, data: bytes, recv_ns: int) -> None:
         if recv_ns == 0:  # a followed clock before its first tick: no time to stamp with
-            self.count("before_clock")
-            return
+            if not self.cfg.sync:
+                self.count("before_clock")
+                return
+            recv_ns = 1  # synchronous: stamped with the device's (the simulator's) time, not this one
+        if self.cfg.inject_delay_s > 0:
+            time.sleep(self.cfg.inject_delay_s)  # tests: a slow or loaded driver
         bad_before = self.core.counters["bad_packets"]
         for topic, msg in self.core.feed(data, recv_ns):
-            self.publish(topic, msg)
+            self._publish_out(topic, msg)
         if self.core.counters["bad_packets"] > bad_before and self.core.counters["bad_packets"] <= 5:
             self.log("warning", f"bad sonar packet: {self.core.last_error}")  # the first few; then counted
+        self._handled += 1
+        if self._sync_req is not None:
+            self._maybe_answer()
+
+    def _publish_out(self, topic: str, msg: Any) -> None:
+        self.publish(topic, msg)
+        if topic == "sonar/points":
+            self._points += 1
+
+    # --- synchronous mode ---------------------------------------------------------------------
+    def on_sync(self, msg: messages.SyncAck) -> None:
+        """The simulator's pre-frame request: answer it once the datagrams it has sent are decoded and their
+        sonar/points published (or after SYNC_WAIT_S: the rest were lost on the way, counted)."""
+        if msg.phase != "request" or msg.sonar_datagrams < 0:
+            return
+        done = self._answered
+        if done is not None and msg.stamp_ns <= done.stamp_ns:
+            if msg.stamp_ns == done.stamp_ns:  # asked again (our answer crossed it): the same answer
+                self.publish("sim/sync", done)
+            return
+        self._sync_req = (msg.stamp_ns, msg.sonar_datagrams, time.monotonic() + SYNC_WAIT_S)
+        self._maybe_answer()
+
+    def _maybe_answer(self) -> None:
+        assert self._sync_req is not None
+        stamp, sent, deadline = self._sync_req
+        if self._handled + self._lost < sent:
+            if time.monotonic() < deadline:
+                return
+            missing = sent - self._handled - self._lost
+            self._lost += missing
+            self.count("sync_datagrams_lost", missing)
+            self.log("warning", f"the frame at {stamp}: {missing} sonar datagrams of the simulator's did not come in"
+                                f" {SYNC_WAIT_S:g} s")
+        self._sync_req = None
+        # every shot sent so far is in: a range image whose bitmap is not among them will not get one
+        for topic, msg in self.core.flush(self.clock.now_ns(), force=True):
+            self._publish_out(topic, msg)
+        self._answered = messages.SyncAck(node=self.name, stamp_ns=stamp, phase="sonar",
+                                          sonar_datagrams=self._handled, sonar_points=self._points)
+        self.publish("sim/sync", self._answered)
 
     # --- HTTP bring-up ------------------------------------------------------------------------
     def _start_bring_up(self) -> None:
@@ -166,8 +238,11 @@ class SonarDriver(Service):
     def _tick(self) -> None:
         if self.receiver is None and time.time_ns() >= self._receiver_retry_ns:
             self._open_receiver()
-        for topic, msg in self.core.flush(self.clock.now_ns()):
-            self.publish(topic, msg)
+        if self._sync_req is not None:
+            self._maybe_answer()  # its datagrams lost: answer after SYNC_WAIT_S
+        elif not self.cfg.sync:  # synchronous, a frame's request flushes (a sim-time wait means nothing here)
+            for topic, msg in self.core.flush(self.clock.now_ns()):
+                self._publish_out(topic, msg)
         self.state = self._state()
         self._maybe_bring_up_again()
 
@@ -219,12 +294,3 @@ def msgspec_replace(cfg: SonarConfig, **changes: Any) -> SonarConfig:
     import msgspec
 
     return msgspec.structs.replace(cfg, **changes)
-
-
-def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None) -> int:
-    try:
-        svc = SonarDriver(bus, clock, config)
-    except ValueError as e:
-        print(f"sonar_driver: {e}", file=sys.stderr)
-        return 2
-    return svc.run()

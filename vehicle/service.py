@@ -17,18 +17,17 @@ from __future__ import annotations
 
 import math
 import queue
-import sys
 import time
 from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from typing import Any
 
 from bus import frames
-from bus import profile as profile_mod
-from bus.clock import Clock, FollowedClock, WallClock
+from bus.clock import Clock, FollowedClock
 from bus.messages import NavState, Setpoint, SyncAck
+from bus.node import Invocation
 from bus.service import Service
-from bus.session import Bus, BusError
+from bus.session import Bus
 from vehicle.config import VehicleConfig, check_hardware_safety
 from vehicle.connection import LinkOpenError
 from vehicle.dvl import DvlClient
@@ -44,6 +43,37 @@ SYNC_AFTER = "mission"  # synchronous mode: the node whose answer to a frame car
 
 class VehicleService(Service):
     profile_tables = {"vehicle": VehicleConfig}
+    description = (
+        "The vehicle service: MAVLink link to ArduSub, pose EKF, safety (setpoint clamping, link-loss policy)."
+    )
+    input_errors = (LinkOpenError,)  # a wrong device is reported as such, before the bus
+    # cmd/setpoint is optional: without a mission (an operator, a script) the vehicle holds
+    subscribes_optional = ("cmd/setpoint", "sim/sync")
+    publishes = ("vehicle/state", "nav/pose", "tf", "sim/sync")
+    queryables = ("vehicle/cmd/arm", "vehicle/cmd/disarm", "vehicle/cmd/hold", "vehicle/cmd/surface")
+
+    @classmethod
+    def configure(cls, config: Any, inv: Invocation) -> Any:
+        if inv.data is not None and config.vehicle is not None:  # a hardware profile's fence and depth band
+            written = inv.data.get("vehicle", {}).get("safety")
+            check_hardware_safety(config.vehicle, written, "preflight" in inv.data, str(inv.path))
+        return config
+
+    @classmethod
+    def default_clock(cls, config: Any) -> Clock:
+        if (config.vehicle or VehicleConfig()).sync:
+            return FollowedClock("manual")  # synchronous: the frame barrier sets the clock, not sim/clock
+        return super().default_clock(config)
+
+    @classmethod
+    def create(cls, inv: Invocation, bus: Bus | None, clock: Clock, config: Any) -> VehicleService:
+        link = Link(config.vehicle or VehicleConfig(), clock)
+        link.open()  # before the bus: a wrong device is reported as such, not as a bus error
+        try:
+            return cls(link=link, bus=bus, clock=clock, config=config)
+        except BaseException:
+            link.close()
+            raise
 
     def __init__(
         self, link: Link | None = None, bus: Bus | None = None, clock: Clock | None = None, config: Any = None
@@ -403,33 +433,3 @@ def pose_transforms(stamp_ns: int, pose: NavState) -> Any:
 
 def _idle(f: Future[str] | None) -> bool:
     return f is None or f.done()
-
-
-def main(bus: Bus | None = None, clock: Clock | None = None, config: Any = None) -> int:
-    try:
-        if config is not None:
-            prof = config
-        else:  # a hardware profile's own fence and depth band, checked here too (vehicle/config.py)
-            prof, data, path = profile_mod.load_with_data(None, VehicleService.profile_tables)
-            if prof.vehicle is not None:
-                written = data.get("vehicle", {}).get("safety")
-                check_hardware_safety(prof.vehicle, written, "preflight" in data, str(path))
-        vcfg = prof.vehicle or VehicleConfig()
-        clk = clock or (FollowedClock("sim") if prof.clock == "sim" else WallClock())
-        if vcfg.sync and clock is None:
-            clk = FollowedClock("manual")  # synchronous: the frame barrier sets the clock, not sim/clock
-        link = Link(vcfg, clk)
-        link.open()  # before the bus: a wrong device is reported as such, not as a bus error
-    except profile_mod.ProfileError as e:
-        print(f"vehicle: profile error: {e}", file=sys.stderr)
-        return 2
-    except LinkOpenError as e:
-        print(f"vehicle: {e}", file=sys.stderr)
-        return 2
-    try:
-        svc = VehicleService(link=link, bus=bus, clock=clk, config=prof)
-    except BusError as e:
-        link.close()
-        print(f"vehicle: bus error: {e}", file=sys.stderr)
-        return 3
-    return svc.run()

@@ -24,6 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser("status", help="services alive or dead, topic rates against the catalog, last errors")
     _common(s)
     s.add_argument("--window", type=float, default=1.0, help="seconds to observe topic rates (default 1)")
+    s.add_argument("--graph", action="store_true",
+                   help="print the profile's process graph (process → topics → process) and exit; no bus needed")
     s.set_defaults(func=status)
     st = sub.add_parser("start", help="start the exploration mission")
     _common(st)
@@ -62,6 +64,17 @@ def _print(args: argparse.Namespace, obj: dict[str, Any], text: str) -> None:
 def status(args: argparse.Namespace) -> int:
     from aquabev.status import collect, render
 
+    if args.graph:
+        from aquabev import graph
+        from aquabev import stack as profile_mod
+
+        g = graph.build(profile_mod.load(args.profile))
+        if args.json:
+            print(json.dumps({n: None if d is None else {k: list(getattr(d, k)) for k in graph.DECLARATIONS}
+                              for n, d in g.nodes.items()} | {"missing": g.missing()}))
+        else:
+            print(graph.render(g))
+        return 0
     prof, bus = _bus(args)
     with bus:
         st = collect(bus, prof, window_s=args.window)

@@ -24,6 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def up(args: argparse.Namespace) -> int:
+    from aquabev import graph
     from aquabev import stack as profile_mod
     from aquabev.launcher import Launcher
 
@@ -35,6 +36,7 @@ def up(args: argparse.Namespace) -> int:
         raise CliError(f"--only: {', '.join(bad)} not in the process table of {path}", 2)
     if prof.bus.auth is not None:
         _check_credentials(prof, args.profile)
+    graph.check(prof, path)  # every required input of every enabled process has a producer (exit 2 if not)
     return Launcher(prof, path, Path(args.logs) if args.logs else None, args.only).run()
 
 

@@ -123,24 +123,42 @@ class RecordingSource:
 
 
 class ProviderSource:
-    """Asks a RangeImageProvider for one image per shot, at the configured mode's shot rate."""
+    """Asks a RangeImageProvider for one image per shot, at the configured mode's shot rate.
+
+    Shots fall on a fixed grid: `origin_ns` + k·period (the simulator passes the time of its first step, when
+    it casts its first image; None: the time of the first `due` call). Turning acoustics on (or on again after
+    a `reset`) starts at the next grid point, not at the moment they came on, so which simulated times are shot
+    does not depend on when a driver's HTTP call happened to land."""
 
     def __init__(
-        self, provider: RangeImageProvider, rate_hz: Callable[[str], float] | None = None, first_seq: int = 1
+        self,
+        provider: RangeImageProvider,
+        rate_hz: Callable[[str], float] | None = None,
+        first_seq: int = 1,
+        origin_ns: int | None = None,
     ):
         self.provider = provider
         self.rate_hz = rate_hz or (lambda mode: SHOT_RATE_HZ.get(mode, 6.0))
+        self.origin_ns = origin_ns
         self.next_ns: int | None = None
         self.seq = first_seq
 
+    def _grid_at_or_after(self, now_ns: int, period: int) -> int:
+        assert self.origin_ns is not None
+        k = max(0, -(-(now_ns - self.origin_ns) // period))  # ceil
+        return self.origin_ns + k * period
+
     def due(self, now_ns: int, settings: AcousticSettings) -> list[bytes]:
+        period = int(1e9 / self.rate_hz(settings.mode))
+        if self.origin_ns is None:
+            self.origin_ns = now_ns
         if self.next_ns is None:
-            self.next_ns = now_ns
+            self.next_ns = self._grid_at_or_after(now_ns, period)
         if now_ns < self.next_ns:
             return []
         t = self.next_ns
-        period = int(1e9 / self.rate_hz(settings.mode))
-        self.next_ns = t + period if now_ns - t < 5 * period else now_ns + period
+        # far behind (a paused clock): the next grid point after now, no burst
+        self.next_ns = t + period if now_ns - t < 5 * period else self._grid_at_or_after(now_ns + 1, period)
         frame = self.provider.next_image(t, settings)
         if frame is None:
             return []
@@ -149,4 +167,4 @@ class ProviderSource:
         return out
 
     def reset(self) -> None:
-        self.next_ns = None
+        self.next_ns = None  # the grid stays: the next shot is the next grid point once acoustics are on again

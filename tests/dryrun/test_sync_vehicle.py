@@ -4,7 +4,10 @@ process is slowed down (an injected delay per frame, as on a loaded machine). Fr
 vehicle outside the barrier, setpoints and telemetry land wherever the machine's speed puts them and two runs
 part within seconds.
 
-The sonar's UDP path is not inside the barrier yet, so these runs have no sonar (docs/architecture.md)."""
+With the sonar on, its UDP path is inside the barrier too ("sonar_driver" in [sim].sync_nodes, [sonar].sync): the
+emulator shoots a fixed sim-time grid from the first step, each frame waits until the driver has decoded every
+datagram sent before it, and the mission fuses the driver's clouds in order at the frame's step, so the same run
+with a slowed driver gives the same sonar/points, nav/pose, setpoints and metrics."""
 
 from __future__ import annotations
 
@@ -16,10 +19,13 @@ from aquabev.dryrun import DryRun, DryRunOptions
 from bus import codec
 from bus.mcap_read import iter_messages
 
-# No sonar (not in the barrier yet); a short way home, so a run is about 25 s of simulated time.
+# No sonar (its runs are below); a short way home, so a run is about 25 s of simulated time.
 LIGHT = {"sim": {"sonar_emulator": ""},
          "mission": {"executor": {"returning_timeout_s": 8.0, "surfacing_timeout_s": 8.0}}}
 SLOW_VEHICLE = {"vehicle": {"inject_delay_s": 0.05}}
+# the sonar on (the profile's emulator and driver), a shorter mission: one of the slowest tests
+SONAR = {"mission": {"executor": {"returning_timeout_s": 5.0, "surfacing_timeout_s": 5.0}}}
+SLOW_SONAR = {"sonar": {"inject_delay_s": 0.04}}  # the driver sleeps this long per datagram (two a shot)
 # not time_s: the dry run reads the mission's elapsed time from the last status it received (1 s apart)
 METRICS = ("state", "coverage_pct", "targets_covered", "collisions", "vlm_calls", "explored_area_m2", "path_m")
 
@@ -31,10 +37,11 @@ def _merge(a: dict, b: dict) -> dict:
     return out
 
 
-def _run(out: Path, extra: dict | None = None) -> dict:
-    res = DryRun(DryRunOptions(world="L-1", frontend="truth", time_limit_s=10.0, out_dir=out, quiet=True,
-                               isolated=True, sync=True, extra=_merge(LIGHT, extra or {}))).run()
-    boot, cams, poses, truth = 0, [], {}, {}
+def _run(out: Path, extra: dict | None = None, sonar: bool = False, time_limit_s: float = 10.0) -> dict:
+    base = SONAR if sonar else LIGHT
+    res = DryRun(DryRunOptions(world="L-1", frontend="truth", time_limit_s=time_limit_s, out_dir=out, quiet=True,
+                               isolated=True, sync=True, extra=_merge(base, extra or {}))).run()
+    boot, cams, poses, truth, setpoints, clouds = 0, [], {}, {}, [], []
     for m in iter_messages(out / "recording.mcap"):
         if m.topic == "sim/sync" and not boot:
             boot = codec.decode(m.topic, m.data).boot_ns
@@ -43,11 +50,19 @@ def _run(out: Path, extra: dict | None = None) -> dict:
         elif m.topic in ("nav/pose", "sim/truth"):
             d = codec.decode(m.topic, m.data)
             (poses if m.topic == "nav/pose" else truth)[d.stamp_ns] = tuple(d.position)
+        elif m.topic == "cmd/setpoint":
+            setpoints.append(codec.decode(m.topic, m.data))
+        elif m.topic == "sonar/points":
+            clouds.append(codec.decode(m.topic, m.data))
     assert boot, "no synchronous request from the simulator in the recording"
     rel = lambda d: {t - boot: p for t, p in d.items()}  # noqa: E731  (the simulator starts at a wall time)
-    log = (out / "logs" / "sim_shim.log").read_text() + (out / "logs" / "vehicle.log").read_text()
+    logs = ("sim_shim", "vehicle", "sonar_driver", "mission")
+    log = "".join((out / "logs" / f"{n}.log").read_text() for n in logs if (out / "logs" / f"{n}.log").exists())
+    sps = [(s.stamp_ns - boot, s.valid_until_ns - boot, s.position, s.velocity, s.yaw, s.yaw_rate, s.source)
+           for s in setpoints]
     return {"metrics": {k: res.get(k) for k in METRICS}, "cams": [t - boot for t in cams], "pose": rel(poses),
-            "truth": rel(truth), "log": log}
+            "truth": rel(truth), "log": log, "setpoints": sps,
+            "clouds": [(c.timestamp.ToNanoseconds() - boot, bytes(c.data)) for c in clouds]}
 
 
 def _max_gap(a: dict, b: dict) -> float:
@@ -73,7 +88,7 @@ def test_the_vehicle_answers_every_frame_with_the_pose_of_that_frame(first: dict
     poses = poses[: len(poses) - len(past)]
     assert poses == cams[: len(poses)]
     assert len(poses) >= len(cams) - 1
-    assert "no pose from the vehicle" not in first["log"] and "did not come" not in first["log"]
+    assert "no pre-frame answer" not in first["log"] and "did not come" not in first["log"]
 
 
 def test_the_same_synchronous_run_twice_is_the_same_run(first: dict, tmp_path: Path) -> None:
@@ -88,3 +103,43 @@ def test_a_slow_vehicle_process_changes_nothing(first: dict, tmp_path: Path) -> 
     assert slow["metrics"] == first["metrics"]
     assert _max_gap(slow["truth"], first["truth"]) < 0.01
     assert _max_gap(slow["pose"], first["pose"]) < 0.01
+
+
+# --- the sonar inside the barrier -----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def sonar_first(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    return _run(tmp_path_factory.mktemp("sync-sonar") / "first", sonar=True, time_limit_s=6.0)
+
+
+def _sonar_checks(run: dict) -> None:
+    assert run["metrics"]["state"] == "DONE", run["metrics"]
+    assert len(run["clouds"]) > 50, len(run["clouds"])  # 5 Hz from the first step: ~20 s of simulated time
+    stamps = [t for t, _ in run["clouds"]]
+    period = 200_000_000  # [sim].sonar_rate_hz = 5, on the grid of the casts from the first step
+    assert stamps == sorted(set(stamps)) and all((t - stamps[0]) % period == 0 for t in stamps), stamps[:5]
+    # the acoustics were on before the first step (the simulator waits for them): the first shot is at the first
+    # frame, whatever wall time the driver's HTTP call landed at (outside the barrier it was 0.2 s or 1 s later)
+    assert stamps[0] == run["cams"][0], (stamps[0], run["cams"][0])
+    for needle in ("no pre-frame answer", "did not come", "datagrams sent", "acoustics on in"):
+        assert needle not in run["log"], needle
+
+
+def test_the_sonar_driver_answers_every_frame_before_it(sonar_first: dict) -> None:
+    _sonar_checks(sonar_first)
+
+
+def test_a_slow_sonar_driver_changes_nothing(sonar_first: dict, tmp_path: Path) -> None:
+    slow = _run(tmp_path / "slow-sonar", SLOW_SONAR, sonar=True, time_limit_s=6.0)
+    _sonar_checks(slow)
+    assert slow["metrics"] == sonar_first["metrics"]
+    # the simulator steps on after the mission's end until the stack is stopped: compare the common part
+    n = min(len(slow["clouds"]), len(sonar_first["clouds"]))
+    assert n > 50
+    assert slow["clouds"][:n] == sonar_first["clouds"][:n]  # the same stamps, the same bytes
+    k = min(len(slow["setpoints"]), len(sonar_first["setpoints"]))
+    assert k > 20 and slow["setpoints"][:k] == sonar_first["setpoints"][:k]
+    common = set(slow["pose"]) & set(sonar_first["pose"])
+    assert len(common) > 100
+    assert all(slow["pose"][t] == sonar_first["pose"][t] for t in common)  # bit-identical

@@ -133,11 +133,12 @@ def test_shipped_profiles_still_load(name):
 def test_the_vehicle_on_its_own_refuses_a_hardware_profile_without_safety(tmp_path, monkeypatch, capsys):
     """The vehicle reads only its own table (bus/profile.py), and still checks a hardware profile's fence and
     band before it opens the link: `python -m vehicle` without the launcher's whole-profile check."""
-    from vehicle.service import main as vehicle_main
+    from bus.node import run
+    from vehicle.service import VehicleService
 
     data = dict(POOL)
     data["vehicle"] = {k: v for k, v in POOL["vehicle"].items() if k != "safety"}
     monkeypatch.setenv(profile_mod.ENV_PROFILE, str(_write(tmp_path, data)))
-    assert vehicle_main() == 2
+    assert run(VehicleService, argv=[]) == 2
     err = capsys.readouterr().err
     assert "key vehicle.safety" in err and "hardware" in err and err.count("\n") == 1, err

@@ -11,8 +11,12 @@ from bus import messages
 from bus.service import Service
 
 
+class IdleService(Service):
+    publishes = ("nav/pose",)
+
+
 def main() -> int:
-    svc = Service(os.environ.get("AQUABEV_SERVICE", "idle"))
+    svc = IdleService(os.environ.get("AQUABEV_SERVICE", "idle"))
     n = [0]
 
     def tick() -> None:

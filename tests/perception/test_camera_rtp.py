@@ -129,14 +129,15 @@ def test_source_strings_parse_or_say_what_is_wrong() -> None:
 
 
 def test_bad_source_exits_2_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from perception import camera
+    from bus.node import run
+    from perception.camera import CameraService
 
     prof = tmp_path / "bad.toml"
     prof.write_text('[bus]\nvehicle = "rov"\n[perception.camera]\nsource = "rtp-h264://0.0.0.0:5600?pt=7"\n')
-    assert camera.main(argv=["--profile", str(prof)]) == 2
+    assert run(CameraService, argv=["--profile", str(prof)]) == 2
     err = capsys.readouterr().err
     assert "perception.camera.source" in err and "96..127" in err and len(err.strip().splitlines()) == 1, err
-    assert camera.main(argv=["--profile", str(tmp_path / "absent.toml"), "--source", "rtp-h264://0.0.0.0"]) == 2
+    assert run(CameraService, argv=["--profile", str(tmp_path / "absent.toml"), "--source", "rtp-h264://0.0.0.0"]) == 2
     err = capsys.readouterr().err
     assert "--source" in err and "needs the UDP port" in err and len(err.strip().splitlines()) == 1, err
 
