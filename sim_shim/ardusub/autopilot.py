@@ -26,6 +26,7 @@ from sim_shim.ardusub.streams import GROUP_OF, Streams
 from sim_shim.vehicle_model import Command6, KinematicModel, VehicleModel
 from vehicle import connection as _connection  # noqa: F401  (sets MAVLINK20 before pymavlink loads)
 from vehicle import signing as _signing
+from vehicle.link import IGNORE_ACC, IGNORE_POS, IGNORE_VEL, IGNORE_YAW, IGNORE_YAW_RATE
 
 ACCEPTED, TEMP_REJECTED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_TEMPORARILY_REJECTED
 DENIED, UNSUPPORTED, FAILED = mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED, mavlink.MAV_RESULT_FAILED
@@ -34,14 +35,6 @@ CMD_INTERVAL, CMD_REQUEST_MSG = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MA
 SET_MODE_MSG_ID = mavlink.MAVLINK_MSG_ID_SET_MODE  # ArduSub acks the SET_MODE message with its id
 AUTOPILOT_VERSION_ID = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (no enum)
-POS_MASK = (mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
-            | mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE)
-VEL_MASK = (mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
-            | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE)
-ACC_MASK = (mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
-            | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE)
-YAW_IGNORE = mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
-YAW_RATE_IGNORE = mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 SEV_CRITICAL, SEV_WARNING = mavlink.MAV_SEVERITY_CRITICAL, mavlink.MAV_SEVERITY_WARNING
 SEV_INFO = mavlink.MAV_SEVERITY_INFO
 # the frames ArduSub takes a GUIDED target in; the body ones rotate by yaw, the offset ones add the position
@@ -494,7 +487,7 @@ class ArduSubEmulator:
         if self.mode != M.GUIDED:
             return  # ArduSub drops these outside GUIDED, with no ACK and no text
         mask = int(msg.type_mask)
-        use_pos, use_vel, use_acc = not mask & POS_MASK, not mask & VEL_MASK, not mask & ACC_MASK
+        use_pos, use_vel, use_acc = not mask & IGNORE_POS, not mask & IGNORE_VEL, not mask & IGNORE_ACC
         if use_acc or not (use_pos or use_vel):
             return  # only pos, vel, or pos+vel with acceleration ignored are accepted
         frame = int(msg.coordinate_frame)
@@ -512,8 +505,8 @@ class ArduSubEmulator:
             n, e, d = st.position_ned
             pos = (n + pos[0], e + pos[1], d + pos[2])
         offset_yaw = yaw_now if frame == mavlink.MAV_FRAME_BODY_OFFSET_NED else 0.0
-        yaw = None if mask & YAW_IGNORE else float(msg.yaw) + offset_yaw
-        yaw_rate = None if mask & YAW_RATE_IGNORE else float(msg.yaw_rate)
+        yaw = None if mask & IGNORE_YAW else float(msg.yaw) + offset_yaw
+        yaw_rate = None if mask & IGNORE_YAW_RATE else float(msg.yaw_rate)
         used = [*(pos if use_pos else ()), *(vel if use_vel else ()), *(v for v in (yaw, yaw_rate) if v is not None)]
         if not all(math.isfinite(v) for v in used):
             return  # a NaN target would take the vehicle model with it; dropped like any invalid target
