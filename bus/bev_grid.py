@@ -130,5 +130,8 @@ def from_foxglove(g, grid: BevGrid = DEFAULT_GRID) -> dict[str, np.ndarray]:  # 
     arr = np.frombuffer(g.data, dtype=np.float32)
     if arr.size != grid.rows * grid.cols * n_f:
         raise ValueError(f"grid has {arr.size} values, expected {grid.rows * grid.cols * n_f}")
+    for f in g.fields:  # each field a float32 inside the cell (a declared offset past it is a damaged grid)
+        if f.offset % 4 or not 0 <= f.offset < 4 * n_f:
+            raise ValueError(f"grid field {f.name!r} at byte offset {f.offset}, outside a {4 * n_f}-byte cell")
     arr = arr.reshape(grid.cols, grid.rows, n_f)
     return {f.name: arr[:, :, f.offset // 4].T.copy() for f in g.fields}

@@ -144,3 +144,19 @@ def test_maps_reject_a_pose_of_no_place(pose: tuple[float, float, float]) -> Non
         assert not m.add_frame(frame, Pose2D(*pose))
     assert m.frames_rejected == 1 and m.frames_skipped == 1 and not m.structure.any()
     assert m.add_frame(frame, Pose2D(0.0, 0.0, 0.0)) and m.frames_fused == 1
+
+
+@pytest.mark.parametrize("offset", [12, 17, 129, 4 * 536870913])
+def test_bev_grid_field_offset_outside_the_cell_is_a_value_error(offset: int) -> None:
+    """bench/fuzz.py's 10^5 bev_maps run (2026-12-20): a field's byte offset mutated past the cell escaped as
+    an IndexError from from_foxglove; it is a damaged grid (ValueError, counted by the mission)."""
+    import numpy as np
+
+    from bus.bev_grid import DEFAULT_GRID, from_foxglove, to_foxglove
+
+    fields = {f: np.zeros(DEFAULT_GRID.shape, np.float32) for f in ("structure", "target", "observability")}
+    g = to_foxglove(fields, 1)
+    assert set(from_foxglove(g)) == set(fields)
+    g.fields[1].offset = offset
+    with pytest.raises(ValueError, match="offset"):
+        from_foxglove(g)
