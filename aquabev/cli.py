@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from aquabev.commands import COMMAND_MODULES
@@ -23,6 +24,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        try:
+            return _main(argv)
+        finally:
+            sys.stdout.flush()  # inside the try: argparse's --help and buffered output fail here, not at exit
+    except BrokenPipeError:
+        # the reader went away (`aquabev … | head`): not an error of ours; send the rest of stdout to nowhere so
+        # the interpreter's final flush does not raise again, and exit as a process killed by SIGPIPE would
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+
+
+def _main(argv: list[str] | None) -> int:
     from aquabev.stack import ProfileError
     from bus.session import BusError, CredentialsFileError
 

@@ -204,6 +204,7 @@ class ClosedLoop:
         self.frontend, self.world = frontend, world
         self.schedule = Schedule()
         self.holding = False
+        self._last_sp_ns: int | None = None  # the last setpoint sent (its interval leads the carrot)
         self.trajectory: list[tuple[float, float, float]] = []
 
     def _due(self, name: str, rate_hz: float) -> bool:
@@ -234,10 +235,10 @@ class ClosedLoop:
             self.emu.disarm("mission")
 
     def _setpoint(self, c: Command) -> None:
-
+        from bus import frames
         from bus.messages import Setpoint
         from vehicle.link import setpoint_message
-        from vehicle.safety import clamp_setpoint
+        from vehicle.safety import MAX_UPDATE_S, clamp_setpoint, position_target
 
         if self.holding or self.emu.mode != self.M.GUIDED:
             return
@@ -249,11 +250,8 @@ class ClosedLoop:
         wire = clamp_setpoint(sp, here, self.safety, self.poly, c.stamp_ns)  # type: ignore[arg-type]
         if wire is None:
             return
-        from bus import frames
-        from vehicle.safety import position_target
-
-        last, self._last_sp_ns = getattr(self, "_last_sp_ns", None), c.stamp_ns  # as the vehicle service: a carrot
-        update_s = 0.0 if last is None else min(max(c.stamp_ns - last, 0) / 1e9, 0.5)
+        last, self._last_sp_ns = self._last_sp_ns, c.stamp_ns  # as the vehicle service: a carrot
+        update_s = 0.0 if last is None else min(max(c.stamp_ns - last, 0) / 1e9, MAX_UPDATE_S)
         yaw = frames.euler_from_quat(tuple(st.orientation))[2]  # type: ignore[arg-type]
         wire = position_target(wire, here, yaw, self.safety, self.poly, update_s)  # type: ignore[arg-type]
         msg = setpoint_message(self.emu.mav, wire, c.stamp_ns, 1, 1)  # what the vehicle service sends

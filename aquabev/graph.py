@@ -57,9 +57,9 @@ def _literal(node: ast.expr, where: str) -> tuple[str, ...]:
     return value
 
 
-def read_declared(module: str, cls: str, root: Path = REPO) -> Declared:
+def read_declared(module: str, cls: str) -> Declared:
     """The declarations of class `cls` in `module`'s source (a class-level `NAME = (...)` each)."""
-    path = root / (module.replace(".", "/") + ".py")
+    path = REPO / (module.replace(".", "/") + ".py")
     tree = ast.parse(path.read_text(), str(path))
     for node in tree.body:
         if isinstance(node, ast.ClassDef) and node.name == cls:
@@ -136,6 +136,12 @@ def check(prof: Any, source: str) -> Graph:
             " if it comes from outside the process table)"
         )
     return g
+
+
+def as_dict(g: Graph) -> dict[str, Any]:
+    """The graph for JSON: each process's declarations (None: not declared), and `missing` ([process, topic])."""
+    nodes = {n: None if d is None else {k: list(getattr(d, k)) for k in DECLARATIONS} for n, d in g.nodes.items()}
+    return nodes | {"missing": g.missing()}
 
 
 def render(g: Graph) -> str:

@@ -15,11 +15,12 @@ from typing import Any, Literal
 import msgspec
 
 from aquabev.preflight import PreflightConfig
-from bus.config import BusConfig, RecorderConfig
+from bus.config import RecorderConfig
 from bus.profile import (
     ENV_PROFILE,
     ENV_ROUTER,
     REPO_CONFIG,
+    NodeProfile,
     ProfileError,
     apply_env,
     convert,
@@ -67,13 +68,10 @@ class LauncherConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     external_inputs: list[str] = []
 
 
-class Profile(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
-    name: str = ""
-    description: str = ""
-    clock: Literal["wall", "sim"] = "wall"  # sim: services follow `sim/clock` (simulation and replay)
-    bus: BusConfig = msgspec.field(default_factory=BusConfig)
+class Profile(NodeProfile, forbid_unknown_fields=True, kw_only=True):
+    """Every table: those every process reads (NodeProfile: name, clock, [bus], [recorder]) and the rest."""
+
     launcher: LauncherConfig = msgspec.field(default_factory=LauncherConfig)
-    recorder: RecorderConfig = msgspec.field(default_factory=RecorderConfig)
     processes: list[ProcessEntry] = []
     sim: SimConfig | None = None
     # Component tables are added here as components land; each owns its struct in <component>/config.py.

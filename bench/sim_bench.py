@@ -217,7 +217,6 @@ def parts(world: str, seconds: float, ardusub: bool = True) -> dict[str, float]:
     intr = camera_intrinsics(cfg)
     cam = sim.camera
     assert cam is not None
-    fx, fy, _, _ = cfg.intrinsics()
     names = ("ardusub", "physics", "render", "form_image", "jpeg", "coverage", "sonar")
     cpu = dict.fromkeys(names, 0.0)
     ticks = int(round(seconds * cfg.clock_rate_hz))

@@ -11,6 +11,7 @@ time it is published.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -23,9 +24,16 @@ FRAME_ID = "camera"
 FORMAT = "jpeg"
 
 
+class IntrinsicsError(ValueError):
+    """Intrinsics that no camera has, or (perception/camera_fit.py `CameraFitError`, the same class) a camera
+    that cannot serve a model; str() is the one-line reason."""
+
+
 @dataclass(frozen=True)
 class Intrinsics:
-    """A pinhole camera at the size its frames are published at (pixels)."""
+    """A pinhole camera at the size its frames are published at (pixels): the one type for the camera
+    messages and for perception/camera_fit.py. A non-positive size or focal length, or a value that is not
+    finite, is an `IntrinsicsError`."""
 
     width: int
     height: int
@@ -36,6 +44,22 @@ class Intrinsics:
     distortion_model: str = "plumb_bob"
     distortion: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
     frame_id: str = FRAME_ID
+
+    def __post_init__(self) -> None:
+        vals = (self.fx, self.fy, self.cx, self.cy)
+        if self.width <= 0 or self.height <= 0 or not all(math.isfinite(v) for v in vals):
+            raise IntrinsicsError(f"intrinsics {self.describe()}: size must be positive and values finite")
+        if self.fx <= 0 or self.fy <= 0:
+            raise IntrinsicsError(f"intrinsics {self.describe()}: fx and fy must be positive")
+
+    def fov_deg(self) -> tuple[float, float]:
+        """(horizontal, vertical) field of view in degrees, principal point anywhere."""
+        h = math.atan(self.cx / self.fx) + math.atan((self.width - self.cx) / self.fx)
+        v = math.atan(self.cy / self.fy) + math.atan((self.height - self.cy) / self.fy)
+        return math.degrees(h), math.degrees(v)
+
+    def describe(self) -> str:
+        return f"{self.width}x{self.height} fx {self.fx:g} fy {self.fy:g} cx {self.cx:g} cy {self.cy:g}"
 
 
 def calibration(intr: Intrinsics, stamp_ns: int) -> CameraCalibration:

@@ -17,19 +17,18 @@ from __future__ import annotations
 import os
 import re
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
 import msgspec
-import tomli_w
 
 from bus.config import BusConfig, RecorderConfig, check_endpoint
 from bus.errors import ProfileError
 
 __all__ = [
     "ENV_PROFILE", "ENV_ROUTER", "REPO_CONFIG", "NodeProfile", "ProfileError", "convert", "decode_text",
-    "derive", "load", "load_table", "load_with_data", "merge", "read", "resolve", "to_dict", "write_derived",
+    "derive", "load", "load_with_data", "merge", "read", "read_bytes", "resolve", "to_dict", "write_derived",
 ]
 
 REPO_CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -68,19 +67,20 @@ def _key_of(path: str) -> str:
     return path.lstrip(".") or "(top level)"
 
 
+# msgspec's messages → the profile's wording (the first pattern that matches; groups fill the template)
+_FRIENDLY = (
+    (r"Expected `(.+?)`, got `(.+?)`", "expected {0}, found {1}"),
+    (r"Object contains unknown field `(.+?)`", "unknown key {0!r}"),
+    (r"Object missing required field `(.+?)`", "missing required key {0!r}"),
+    (r"Invalid enum value (.+)", "expected one of the allowed values, found {0}"),
+)
+
+
 def _friendly(msg: str) -> str:
-    m = re.match(r"Expected `(.+?)`, got `(.+?)`", msg)
-    if m:
-        return f"expected {m.group(1)}, found {m.group(2)}"
-    m = re.match(r"Object contains unknown field `(.+?)`", msg)
-    if m:
-        return f"unknown key {m.group(1)!r}"
-    m = re.match(r"Object missing required field `(.+?)`", msg)
-    if m:
-        return f"missing required key {m.group(1)!r}"
-    m = re.match(r"Invalid enum value (.+)", msg)
-    if m:
-        return f"expected one of the allowed values, found {m.group(1)}"
+    for pattern, template in _FRIENDLY:
+        m = re.match(pattern, msg)
+        if m:
+            return template.format(*m.groups())
     return msg
 
 
@@ -97,17 +97,25 @@ def decode_text(raw: bytes, source: str) -> str:
         ) from None
 
 
+def read_bytes(
+    path: Path, error: Callable[[str], Exception], missing: str, unreadable: str = "cannot read"
+) -> bytes:
+    """The bytes of the file a user named, or `error(line)` with one line naming it: `missing` when there is no
+    such file, else `unreadable` and the reason (a profile, a signing key file)."""
+    try:
+        return path.read_bytes()
+    except FileNotFoundError:
+        raise error(f"{path}: {missing}") from None
+    except OSError as e:
+        raise error(f"{path}: {unreadable}: {e.strerror or e}") from None
+
+
 def read(name_or_path: str | os.PathLike[str] | None = None) -> tuple[Path, dict[str, Any]]:
     """(the file, its TOML as a dict with `name` defaulted to the file's stem); None means
     $AQUABEV_PROFILE, else the embedded `sim`."""
     target = name_or_path or os.environ.get(ENV_PROFILE) or "sim"
     path = resolve(target)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise ProfileError(f"{path}: no such profile file (names resolve to config/NAME.toml)") from None
-    except OSError as e:
-        raise ProfileError(f"{path}: cannot read: {e.strerror}") from None
+    raw = read_bytes(path, ProfileError, "no such profile file (names resolve to config/NAME.toml)")
     text = decode_text(raw, str(path))
     try:
         data = tomllib.loads(text)
@@ -117,9 +125,8 @@ def read(name_or_path: str | os.PathLike[str] | None = None) -> tuple[Path, dict
     return path, data
 
 
-def convert(data: Any, type_: type[T], source: str, key: str = "") -> T:
-    """`data` as a `type_`, or a ProfileError naming `source` and the key (under `key`, the table's own)."""
-    prefix = "." + key if key else ""
+def convert(data: Any, type_: type[T], source: str) -> T:
+    """`data` as a `type_`, or a ProfileError naming `source` and the key."""
     try:
         return msgspec.convert(data, type_, strict=True)
     except (ArithmeticError, RecursionError) as e:  # a check's arithmetic overflowed: never a traceback
@@ -127,7 +134,7 @@ def convert(data: Any, type_: type[T], source: str, key: str = "") -> T:
     except msgspec.ValidationError as e:
         m = _PATH_RE.match(str(e))
         assert m is not None
-        path, msg = prefix + (m.group("path") or ""), m.group("msg")
+        path, msg = m.group("path") or "", m.group("msg")
         if msg.startswith("Object contains unknown field"):
             field = re.search(r"`(.+?)`", msg)
             name = _key_of(path + "." + field.group(1)) if field else _key_of(path)
@@ -180,14 +187,6 @@ def load_with_data(
     return prof, data, path
 
 
-def load_table(name_or_path: str | os.PathLike[str] | None, key: str, type_: type[T]) -> T | None:
-    """One table of a profile, checked (None: the profile has none)."""
-    path, data = read(name_or_path)
-    if key not in data:
-        return None
-    return convert(data[key], type_, str(path), key)
-
-
 def to_dict(prof: Any) -> dict[str, Any]:
     return msgspec.to_builtins(prof)
 
@@ -202,6 +201,8 @@ def merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 
 def write_derived(name_or_path: str | os.PathLike[str], overrides: dict[str, Any], out_path: Path) -> Path:
     """Write the profile `name_or_path` with `overrides` merged in to out_path (not checked: load it)."""
+    import tomli_w  # here: only a derived profile is written (every process imports this module)
+
     src = resolve(name_or_path)
     try:
         data = tomllib.loads(decode_text(src.read_bytes(), str(src)))

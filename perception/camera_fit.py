@@ -14,12 +14,12 @@ simulator and the camera service write it). Lens distortion is not corrected (th
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from typing import Any
 
 import cv2
 import numpy as np
+
+from bus.camera_msgs import Intrinsics, IntrinsicsError
 
 # Intrinsics are rounded calibration values (the pool profile's fx 381.4 is the model's 190.68 × 2 to four
 # digits): a needed ray up to this many camera pixels outside the frame still counts as seen (edge pixels
@@ -28,34 +28,7 @@ TOLERANCE_PX = 1.0
 IDENTITY_PX = 0.01  # an affine resample that moves no pixel by more than this is skipped
 
 
-class CameraFitError(ValueError):
-    """A camera that cannot serve the model; str() is the one-line reason."""
-
-
-@dataclass(frozen=True)
-class Intrinsics:
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-
-    def __post_init__(self) -> None:
-        vals = (self.fx, self.fy, self.cx, self.cy)
-        if self.width <= 0 or self.height <= 0 or not all(math.isfinite(v) for v in vals):
-            raise CameraFitError(f"intrinsics {self.describe()}: size must be positive and values finite")
-        if self.fx <= 0 or self.fy <= 0:
-            raise CameraFitError(f"intrinsics {self.describe()}: fx and fy must be positive")
-
-    def fov_deg(self) -> tuple[float, float]:
-        """(horizontal, vertical) field of view in degrees, principal point anywhere."""
-        h = math.atan(self.cx / self.fx) + math.atan((self.width - self.cx) / self.fx)
-        v = math.atan(self.cy / self.fy) + math.atan((self.height - self.cy) / self.fy)
-        return math.degrees(h), math.degrees(v)
-
-    def describe(self) -> str:
-        return f"{self.width}x{self.height} fx {self.fx:g} fy {self.fy:g} cx {self.cx:g} cy {self.cy:g}"
+CameraFitError = IntrinsicsError  # a camera that cannot serve the model (or no camera); str() is the one-line reason
 
 
 def from_mapping(d: dict[str, Any]) -> Intrinsics | None:

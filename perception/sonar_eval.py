@@ -374,6 +374,13 @@ def height_above_floor(world: np.ndarray, origin: np.ndarray, under: float | Non
     return np.where(ok, floor - world[:, 2], np.nan)
 
 
+def structure_mask(world: np.ndarray, origin: np.ndarray, coef: np.ndarray | None, clearance_m: float) -> np.ndarray:
+    """The returns at least clearance_m above the floor `coef` (fit_floor); every return without a floor."""
+    if coef is None:
+        return np.ones(len(world), bool)
+    return (_design(world[:, 0] - origin[0], world[:, 1] - origin[1]) @ coef - world[:, 2]) >= clearance_m
+
+
 CARVE_M = 0.3  # a cell a return's ray crossed this low above the floor counts as observed
 CARVE_STEP_M = 0.1  # spacing of the samples along the rays for the observed cells (a cell)
 CARVE_RAY_STRIDE = 3  # every third return's ray is carved (neighbouring rays lie ~2 cm apart at 4 m)
@@ -423,10 +430,7 @@ def sonar_in_bev(rec: Recording, pts: np.ndarray, sonar_pose: Pose2D, sonar_ns: 
     world, origin = sonar_world(rec, pts, sonar_pose, sonar_ns)
     under = float(np.interp(sonar_ns, *rec.floor)) if rec.floor[0].size else None
     coef = fit_floor(world, origin, under, clearance_m)
-    if coef is None:
-        structure = np.ones(len(world), bool)
-    else:
-        structure = (_design(world[:, 0] - origin[0], world[:, 1] - origin[1]) @ coef - world[:, 2]) >= clearance_m
+    structure = structure_mask(world, origin, coef, clearance_m)
     bx, by = frames.world_to_bev(world[:, 0], world[:, 1], cam[0], cam[1], bev_yaw)
     ox, oy = frames.world_to_bev(np.array([origin[0]]), np.array([origin[1]]), cam[0], cam[1], bev_yaw)
     seen = None if carve_m is None else observed_cells(grid, world, origin, coef, cam, bev_yaw, carve_m)

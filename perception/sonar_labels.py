@@ -54,12 +54,7 @@ def _sonar_frames(
         world = world[np.isfinite(world).all(axis=1)]
         under = float(np.interp(stamp, *rec.floor)) if rec.floor[0].size else None
         coef = se.fit_floor(world, origin, under, clearance_m)
-        if coef is None:
-            structure = np.ones(len(world), bool)
-        else:
-            floor = se._design(world[:, 0] - origin[0], world[:, 1] - origin[1]) @ coef
-            structure = floor - world[:, 2] >= clearance_m
-        out.append((stamp, world, origin, coef, structure))
+        out.append((stamp, world, origin, coef, se.structure_mask(world, origin, coef, clearance_m)))
     return out
 
 
@@ -155,6 +150,7 @@ def build(
             np.save(out / names["depth"], np.zeros(img.shape[:2], np.float32))
             np.savez_compressed(out / names["labels"], **lab)  # type: ignore[arg-type]
             pose = rec.poses.at(stamp)
+            assert pose is not None  # labels_at found one
             roll, pitch = se._attitude(rec, stamp)
             entries.append(
                 {
@@ -164,12 +160,12 @@ def build(
                     "stamp_ns": int(stamp),
                     **names,
                     "pose": {
-                        "position": [float(pose.x), float(pose.y), float(pose.z)],  # type: ignore[union-attr]
-                        "yaw": float(pose.yaw),  # type: ignore[union-attr]
+                        "position": [float(pose.x), float(pose.y), float(pose.z)],
+                        "yaw": float(pose.yaw),
                         "orientation": [float(x) for x in frames.quat_from_euler(roll, pitch, pose.yaw)],
                     },
                 }
-            )  # type: ignore[union-attr]
+            )
             files += list(names.values())
         if not entries:
             raise SonarLabelError(f"{path}: no camera frame has a pose and a sonar frame within {window_s:g} s")

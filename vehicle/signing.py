@@ -24,6 +24,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from bus.profile import read_bytes
+
 MIN_PASSPHRASE, MAX_PASSPHRASE = 8, 64
 EPOCH_2015_S = 1420070400  # signing timestamps count 10 µs units since 2015-01-01 00:00 UTC
 # What ArduPilot accepts unsigned once signing is set up (GCS_Signing.cpp accept_list): RADIO_STATUS and
@@ -43,12 +45,8 @@ def passphrase_key(passphrase: str) -> bytes:
 def key_from_file(path: str | os.PathLike[str]) -> bytes:
     """The secret key of the passphrase in `path` (`~` expanded); KeyFileError names the file and the fault."""
     p = Path(os.path.expanduser(str(path)))
-    try:
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise KeyFileError(f"{p}: no such signing key file (write a passphrase into it, docs/vehicle.md)") from None
-    except OSError as e:
-        raise KeyFileError(f"{p}: cannot read the signing key file: {e.strerror or e}") from None
+    raw = read_bytes(p, KeyFileError, "no such signing key file (write a passphrase into it, docs/vehicle.md)",
+                     "cannot read the signing key file")
     text = raw[:-2] if raw.endswith(b"\r\n") else raw[:-1] if raw.endswith(b"\n") else raw
     if not text:
         raise KeyFileError(f"{p}: the signing key file is empty; expected one passphrase line")

@@ -106,45 +106,18 @@ class TelemetryDecoder:
         self._seq: int | None = None
         self.counts: dict[str, int] = {}
 
-    # the autopilot state, as read from its one record
+    # the autopilot state, as read from its one record (the rest of it: `self.autopilot`)
     @property
     def armed(self) -> bool:
         return self.autopilot.armed is True
-
-    @property
-    def mode_number(self) -> int | None:
-        return self.autopilot.mode
 
     @property
     def mode(self) -> str:
         return self.autopilot.mode_name
 
     @property
-    def system_status(self) -> int:
-        return self.autopilot.system_status
-
-    @property
     def last_heartbeat_ns(self) -> int | None:
         return self.autopilot.heartbeat_ns
-
-    @property
-    def leak(self) -> bool:
-        return self.autopilot.leak
-
-    @property
-    def failsafes(self) -> set[str]:
-        return self.autopilot.failsafes
-
-    @property
-    def status_text(self) -> str:
-        return self.autopilot.status_text
-
-    @property
-    def texts(self) -> list[tuple[int, str]]:
-        return list(self.autopilot.texts)
-
-    def heartbeat_age_s(self, now_ns: int) -> float | None:
-        return self.autopilot.heartbeat_age_s(now_ns)
 
     def surface_pressure_pa(self) -> float:
         if self.cfg_surface_pa is not None:

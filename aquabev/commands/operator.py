@@ -69,11 +69,7 @@ def status(args: argparse.Namespace) -> int:
         from aquabev import stack as profile_mod
 
         g = graph.build(profile_mod.load(args.profile))
-        if args.json:
-            print(json.dumps({n: None if d is None else {k: list(getattr(d, k)) for k in graph.DECLARATIONS}
-                              for n, d in g.nodes.items()} | {"missing": g.missing()}))
-        else:
-            print(graph.render(g))
+        _print(args, graph.as_dict(g), graph.render(g))
         return 0
     prof, bus = _bus(args)
     with bus:
