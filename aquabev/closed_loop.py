@@ -132,7 +132,8 @@ class FrontEnd:
                 self.core = BevCore(BevModel(pc.model_path(), threads=1))
             else:
                 net = None if name == "oracle" else pc.model_path()
-                self.dcore = DepthBevCore(DepthFrontEnd(net, threads=1), oracle=name == "oracle")
+                self.dcore = DepthBevCore(DepthFrontEnd(net, threads=1, tilt_deg=sim.camera_tilt_deg),
+                                          oracle=name == "oracle")
                 self.calibration = calibration(0, cfg)
         else:
             raise ValueError(f"front end {name!r}: expected one of {', '.join(FRONTENDS)}")
@@ -186,7 +187,7 @@ class ClosedLoop:
         scfg = getattr(prof, "sim", None) or SimConfig()
         scfg = msgspec.structs.replace(scfg, world=world, seed=seed, **(sim_overrides or {}))
         scfg.__post_init__()
-        self.sim = Simulator(scfg, start_ns=0)
+        self.sim = Simulator(scfg, start_ns=0, camera_tilt_deg=prof.camera.tilt_deg)
         self.cfg: MissionConfig = mission or getattr(prof, "mission", None) or MissionConfig()
         vcfg: VehicleConfig = getattr(prof, "vehicle", None) or VehicleConfig()
         self.safety = vcfg.safety

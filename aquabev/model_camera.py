@@ -58,9 +58,16 @@ def problems(prof: Any) -> tuple[list[CameraProblem], str]:
         return [], ""
     key = model_key(prof)
     try:
-        model = BevModel(prof.perception.model_path(), threads=1).info.camera
+        served = BevModel(prof.perception.model_path(), threads=1)
     except ModelError as e:
         return [CameraProblem(key, str(e))], ""
+    model = served.info.camera
+    try:  # the camera's tilt ([camera].tilt_deg) against the tilt the model was trained at
+        props = dict(served.session.get_modelmeta().custom_metadata_map)
+        tilt = getattr(getattr(prof, "camera", None), "tilt_deg", 0.0)
+        camera_fit.check_tilt(tilt, camera_fit.model_tilt_deg(props), f"model {prof.perception.model_path().name}")
+    except CameraFitError as e:
+        return [CameraProblem("camera.tilt_deg", str(e))], ""
     try:
         cams = cameras_of(prof)
     except CameraFitError as e:

@@ -69,7 +69,7 @@ class LauncherConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 
 
 class Profile(NodeProfile, forbid_unknown_fields=True, kw_only=True):
-    """Every table: those every process reads (NodeProfile: name, clock, [bus], [recorder]) and the rest."""
+    """Every table: those every process reads (NodeProfile: name, clock, [bus], [recorder], [camera]) and the rest."""
 
     launcher: LauncherConfig = msgspec.field(default_factory=LauncherConfig)
     processes: list[ProcessEntry] = []

@@ -74,3 +74,15 @@ class RecorderConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     topics: list[str] = []  # empty: every recorded catalog topic
     flush_period_s: float = 0.25  # what a SIGKILL can lose at most
     include_service_topics: bool = True  # `<service>/log` and `<service>/health`
+
+
+class CameraMountConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """The common `[camera]` table: how the vehicle's camera is mounted, the one place every component reads it
+    (the simulator's camera follows it, perception unprojects with it and refuses a model trained at another
+    tilt, `aquabev sim dataset` renders at it). The intrinsics stay with whoever makes the frames."""
+
+    tilt_deg: float = 0.0  # downward pitch of the optical axis below the body's forward axis (BlueROV2 tilt servo)
+
+    def __post_init__(self) -> None:
+        if not -10.0 <= self.tilt_deg <= 80.0:
+            raise ValueError(f"tilt_deg: expected -10..80 degrees (downward positive), found {self.tilt_deg:g}")

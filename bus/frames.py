@@ -53,3 +53,12 @@ def world_to_bev(n: np.ndarray, e: np.ndarray, px: float, py: float, yaw: float)
 
 # Camera optical → body FRD (camera looking forward, mounted level): x_b = z_c, y_b = x_c, z_b = y_c.
 CAMERA_TO_BODY = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+def camera_to_body(tilt_deg: float = 0.0) -> np.ndarray:
+    """Camera optical → body FRD for a camera looking forward and tilted `tilt_deg` down (the profile's
+    `[camera].tilt_deg`): the optical axis is (cos t, 0, sin t) in FRD. Tilt 0 is CAMERA_TO_BODY."""
+    t = math.radians(tilt_deg)
+    c, s = math.cos(t), math.sin(t)
+    pitch_down = np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])  # about body y, nose down by t
+    return pitch_down @ CAMERA_TO_BODY

@@ -23,7 +23,7 @@ from typing import Any, Literal, TypeVar
 
 import msgspec
 
-from bus.config import BusConfig, RecorderConfig, check_endpoint
+from bus.config import BusConfig, CameraMountConfig, RecorderConfig, check_endpoint
 from bus.errors import ProfileError
 
 __all__ = [
@@ -46,6 +46,7 @@ class NodeProfile(msgspec.Struct, kw_only=True):
     clock: Literal["wall", "sim"] = "wall"  # sim: services follow `sim/clock` (simulation and replay)
     bus: BusConfig = msgspec.field(default_factory=BusConfig)
     recorder: RecorderConfig = msgspec.field(default_factory=RecorderConfig)
+    camera: CameraMountConfig = msgspec.field(default_factory=CameraMountConfig)  # the camera's mount ([camera])
 
 
 def resolve(name_or_path: str | os.PathLike[str]) -> Path:

@@ -119,3 +119,43 @@ class CameraFit:
             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
             borderMode=cv2.BORDER_REPLICATE,
         )
+
+
+# --- the camera's tilt: part of the model's contract --------------------------------------------------------
+# A model is trained at one downward camera tilt (`aquabev.camera_tilt_deg` in its metadata, written by
+# perception/training/export.py from the dataset's manifest; a model without it was trained level: 0). The
+# BEV is about the seabed, so a model sees another image of the same cells at another tilt: a camera whose
+# tilt (the profile's `[camera].tilt_deg`) differs from the model's by more than TILT_TOLERANCE_DEG is refused.
+TILT_KEY = "aquabev.camera_tilt_deg"
+TILT_TOLERANCE_DEG = 2.0
+
+
+def model_tilt_deg(props: dict[str, str]) -> float:
+    """The tilt a model was trained at, from its `aquabev.*` metadata: `aquabev.camera_tilt_deg`, else the
+    `tilt_deg` of `aquabev.camera`, else 0 (today's models). CameraFitError on a value that is no angle."""
+    import json
+    import math
+
+    raw: Any = props.get(TILT_KEY)
+    if raw is None:
+        try:
+            raw = json.loads(props.get("aquabev.camera", "{}") or "{}").get("tilt_deg", 0.0)
+        except (ValueError, AttributeError):
+            raw = 0.0
+    try:
+        tilt = float(raw)
+    except (TypeError, ValueError):
+        raise CameraFitError(f"metadata {TILT_KEY}: {raw!r} is not an angle in degrees") from None
+    if not math.isfinite(tilt) or not -90.0 < tilt < 90.0:
+        raise CameraFitError(f"metadata {TILT_KEY}: {raw!r} is not an angle within ±90°")
+    return tilt
+
+
+def check_tilt(camera_tilt_deg: float, model_tilt: float, model_name: str = "the model") -> None:
+    """CameraFitError (one line) when the camera's tilt differs from the model's by more than the tolerance."""
+    if abs(camera_tilt_deg - model_tilt) > TILT_TOLERANCE_DEG:
+        raise CameraFitError(
+            f"camera tilt {camera_tilt_deg:g}° ([camera].tilt_deg) differs from the {model_tilt:g}° {model_name} was "
+            f"trained at ({TILT_KEY}) by more than {TILT_TOLERANCE_DEG:g}°: set [camera].tilt_deg to "
+            f"{model_tilt:g} or serve a model trained at {camera_tilt_deg:g}°"
+        )

@@ -54,13 +54,14 @@ def _manifest_camera(root: Path) -> dict[str, float]:
     return json.loads((root / "manifest.json").read_text())["camera"]
 
 
-def level_rotation(orientation_xyzw: list[float] | tuple[float, ...]) -> np.ndarray:
-    """Camera optical → the level bev frame (x forward, y right, z down): the attitude without the yaw."""
+def level_rotation(orientation_xyzw: list[float] | tuple[float, ...], tilt_deg: float = 0.0) -> np.ndarray:
+    """Camera optical → the level bev frame (x forward, y right, z down): the attitude without the yaw, and the
+    camera's mount on the body, tilted `tilt_deg` down (the profile's `[camera].tilt_deg`)."""
     roll, pitch, _ = frames.euler_from_quat(tuple(orientation_xyzw))  # type: ignore[arg-type]
     cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
     rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
     ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    return ry @ rx @ frames.CAMERA_TO_BODY
+    return ry @ rx @ frames.camera_to_body(tilt_deg)
 
 
 class DepthFrontEnd:
@@ -79,8 +80,10 @@ class DepthFrontEnd:
         ground_slope: float = 0.8,
         ground_radius_m: float = 1.5,
         ground_fit: bool = True,
+        tilt_deg: float = 0.0,
     ):
-        """`floor_percentile` is the `ground="ring"` rule's only; `ground_*` the local ground model's (module doc)."""
+        """`floor_percentile` is the `ground="ring"` rule's only; `ground_*` the local ground model's (module doc);
+        `tilt_deg` the camera's downward tilt on the body (the profile's `[camera].tilt_deg`)."""
         if ground not in GROUND_MODELS:
             raise ValueError(f"ground: {ground!r}, expected one of {', '.join(GROUND_MODELS)}")
         if ground_cell_m <= 0 or ground_slope < 0 or ground_radius_m < 0:
@@ -88,15 +91,20 @@ class DepthFrontEnd:
         self.grid, self.ground = grid, ground
         self.ground_cell_m, self.ground_slope, self.ground_radius_m = ground_cell_m, ground_slope, ground_radius_m
         self.ground_fit = ground_fit
+        if not math.isfinite(tilt_deg) or not -90.0 < tilt_deg < 90.0:
+            raise ValueError(f"tilt_deg: expected a finite angle within ±90°, found {tilt_deg!r}")
+        self.tilt_deg = float(tilt_deg)
         self.max_depth_m, self.floor_percentile = max_depth_m, floor_percentile
         self.floor_clearance_m, self.max_above_m, self.stride = floor_clearance_m, max_above_m, stride
         self.net = DepthNetRunner(depth_model, threads) if depth_model is not None else None
         self._ri, self._ai = grid.polar_index_of_cells()
 
     def fields(
-        self, depth: np.ndarray, seg: np.ndarray | None, cam: dict[str, float], orientation: Any
+        self, depth: np.ndarray, seg: np.ndarray | None, cam: dict[str, float], orientation: Any,
+        tilt_deg: float | None = None,
     ) -> dict[str, np.ndarray]:
-        """depth (h, w) metres (camera z), intrinsics `cam` scaled to (h, w) → BEV fields (0/1 float32).
+        """depth (h, w) metres (camera z), intrinsics `cam` scaled to (h, w), the vehicle's attitude and the
+        camera's tilt on it (None: this front end's `tilt_deg`) → BEV fields (0/1 float32).
         Intrinsics or an attitude that no camera has (NaN, inf, fx <= 0, a zero quaternion) raise FrameError
         (`bad_calibration`, `bad_attitude`): the service counts the skip."""
         check_camera(cam, orientation)
@@ -109,7 +117,8 @@ class DepthFrontEnd:
             ok &= seg != SEG_WATER
         xc = ((u + 0.5) / sx - cam["cx"]) / cam["fx"] * z
         yc = ((v + 0.5) / sy - cam["cy"]) / cam["fy"] * z
-        pts = level_rotation(orientation) @ np.stack([xc[ok], yc[ok], z[ok]])  # (3, N) level frame
+        tilt = self.tilt_deg if tilt_deg is None else tilt_deg
+        pts = level_rotation(orientation, tilt) @ np.stack([xc[ok], yc[ok], z[ok]])  # (3, N) level frame
         is_target = (seg[ok] == SEG_TARGET) if seg is not None else np.zeros(pts.shape[1], bool)
         g = self.grid
         out = {k: np.zeros(g.shape, np.float32) for k in ("structure", "target", "observability")}
@@ -219,7 +228,8 @@ class DepthFrontEnd:
         return floor[ring]
 
     def predict_frame(self, frame: dict[str, Any], root: Path) -> dict[str, np.ndarray]:
-        """The evaluation hook: one manifest frame → fields (the seg always from the simulator)."""
+        """The evaluation hook: one manifest frame → fields (the seg always from the simulator), unprojected at
+        the tilt the dataset was rendered at (the manifest's camera `tilt_deg`; none recorded: 0)."""
         cam = _manifest_camera(Path(root))
         seg = _imread(Path(root) / frame["seg"], cv2.IMREAD_UNCHANGED)
         if self.net is None:
@@ -229,7 +239,7 @@ class DepthFrontEnd:
             rgb = cv2.cvtColor(_imread(Path(root) / frame["rgb"], cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
             depth = self.net(rgb)
             seg = cv2.resize(seg, (depth.shape[1], depth.shape[0]), interpolation=cv2.INTER_NEAREST)
-        return self.fields(depth, seg, cam, frame["pose"]["orientation"])
+        return self.fields(depth, seg, cam, frame["pose"]["orientation"], float(cam.get("tilt_deg", 0.0)))
 
 
 def check_camera(cam: dict[str, float], orientation: Any) -> None:

@@ -13,6 +13,8 @@ attitude on `nav/pose`.
 The model front ends take a frame of any size whose intrinsics cover the model's field of view
 (perception/camera_fit.py): the intrinsics are the latest `camera/calibration` of the frame's size, else the
 profile's `[perception.camera]`; a narrower camera is refused (`skipped_narrow_fov`, logged as an error).
+The camera's tilt is the profile's `[camera].tilt_deg`: the depth front ends unproject with it, and a model
+trained at another tilt (`aquabev.camera_tilt_deg`, perception/camera_fit.py) is not loaded (state `error`).
 """
 
 from __future__ import annotations
@@ -75,6 +77,8 @@ class PerceptionService(Service):
         if frontend is not None:
             self.cfg = msgspec.structs.replace(self.cfg, frontend=frontend)
         self.model_path = model_path or str(self.cfg.model_path())
+        mount = getattr(self.profile, "camera", None)  # [camera]: the camera's mount, shared with the simulator
+        self.tilt_deg: float = float(mount.tilt_deg) if mount is not None else 0.0
         self.core: BevCore | DepthBevCore | None = None
         self._warned: set[str] = set()
         self.calibration: Any = None
@@ -119,13 +123,14 @@ class PerceptionService(Service):
 
     def load_model(self) -> None:
         if self.cfg.frontend == "oracle":
-            self.core = DepthBevCore(DepthFrontEnd(None), oracle=True)
+            self.core = DepthBevCore(DepthFrontEnd(None, tilt_deg=self.tilt_deg), oracle=True)
             self.state = "ok"
             self.log("info", "oracle depth front end: sim/depth + sim/segmentation")
             return
         if self.cfg.frontend == "depth":
             try:
-                self.core = DepthBevCore(DepthFrontEnd(Path(self.model_path), threads=self.cfg.threads))
+                self.core = DepthBevCore(DepthFrontEnd(Path(self.model_path), threads=self.cfg.threads,
+                                                       tilt_deg=self.tilt_deg))
             except (OSError, ValueError) as e:
                 self._model_error(str(e))
                 return
@@ -135,6 +140,12 @@ class PerceptionService(Service):
         try:
             model = BevModel(self.model_path, threads=self.cfg.threads)
         except ModelError as e:
+            self._model_error(str(e))
+            return
+        try:  # the tilt the model was trained at against the camera's
+            props = dict(model.session.get_modelmeta().custom_metadata_map)
+            camera_fit.check_tilt(self.tilt_deg, camera_fit.model_tilt_deg(props), f"model {self.model_path}")
+        except CameraFitError as e:
             self._model_error(str(e))
             return
         self.core = BevCore(model)

@@ -1,43 +1,76 @@
 """Appearance randomization for the perception datasets: water, light, particles, camera, colours.
 
-One frame's look is an `Appearance`: the water's per-channel attenuation and backscatter (a point on the Jerlov
-range from clear ocean to turbid coastal water, interpolated in log β between the `ocean` and `turbid` types of
-sim_shim/camera.py), the veiling light, the downwelling sunlight (the sun's elevation and the camera's depth),
-the vehicle's lamps on or off, suspended particles, sensor noise, blur, JPEG quality, and colour gains of the
-seabed and the structures. `apply` forms the underwater image from the in-air render, the range along each ray
-and the segmentation with the same image-formation model as the simulator's camera; the geometry, and so every
-label, is untouched: two appearances of one pose differ in the image only.
+One frame's look is an `Appearance`: the water (a point on Jerlov's range of water types, from clear open ocean,
+type I, to turbid coastal water, type 7C; its per-channel attenuation β_D from Jerlov's published diffuse
+attenuation coefficients, its backscatter β_B and veiling light B∞ derived from them), the downwelling sunlight
+(the sun's elevation and the camera's depth, with caustics in shallow clear water), the vehicle's lamps on or
+off, suspended particles (marine snow), sensor noise, blur, JPEG quality, and colour gains of the seabed and the
+structures. `apply` forms the underwater image from the in-air render, the range along each ray and the
+segmentation with the simulator camera's image-formation model (sim_shim/camera.py `form_image`,
+I = J·e^{−β_D·R} + B∞·(1 − e^{−β_B·R})); the geometry, and so every label, is untouched: two appearances of
+one pose differ in the image only.
 
 `sample(rng)` draws one appearance; `--appearance fixed` in `aquabev sim dataset` keeps the single look of the
-simulator's camera (`[sim] water_type`, no lamps, noise 0.01, the profile's JPEG quality) instead. Pure: no
-clock, no bus, no MuJoCo.
+simulator's camera (`[sim] water_type`, no lamps, noise 0.01, the profile's JPEG quality) instead. Pure:
+parameters and a seeded numpy Generator in, image out; no clock, no bus, no MuJoCo.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import cv2
 import numpy as np
 
-from sim_shim.camera import WATER_TYPES, Water, form_image, lamp_falloff
+from sim_shim.camera import Water, form_image, lamp_falloff
 
-CLEAR, TURBID = WATER_TYPES["ocean"], WATER_TYPES["turbid"]
 SEABED, STRUCTURE = 1, 2  # segmentation classes (sim_shim/camera.py Camera.render_segmentation)
+
+# Jerlov (1976), Marine Optics, 2nd ed., Table XXVII: diffuse attenuation K_d of downwelling irradiance (1/m)
+# at 450 475 500 | 525 550 575 | 600 625 650 nm, oceanic types I..III and coastal types 1C..7C.
+JERLOV_KD: dict[str, tuple[float, ...]] = {
+    "I": (0.019, 0.018, 0.027, 0.043, 0.063, 0.089, 0.235, 0.305, 0.360),
+    "IA": (0.026, 0.025, 0.032, 0.048, 0.067, 0.094, 0.240, 0.310, 0.370),
+    "IB": (0.036, 0.033, 0.042, 0.054, 0.072, 0.099, 0.245, 0.315, 0.375),
+    "II": (0.068, 0.062, 0.070, 0.076, 0.089, 0.115, 0.260, 0.335, 0.400),
+    "III": (0.135, 0.116, 0.115, 0.116, 0.120, 0.148, 0.295, 0.375, 0.445),
+    "1C": (0.250, 0.170, 0.140, 0.130, 0.120, 0.150, 0.300, 0.370, 0.450),
+    "3C": (0.390, 0.290, 0.220, 0.200, 0.190, 0.210, 0.330, 0.400, 0.460),
+    "5C": (0.560, 0.430, 0.360, 0.310, 0.300, 0.330, 0.400, 0.480, 0.540),
+    "7C": (0.890, 0.710, 0.580, 0.490, 0.460, 0.460, 0.480, 0.540, 0.630),
+}
+JERLOV_TYPES: tuple[str, ...] = tuple(JERLOV_KD)  # clearest first; the index is the position on the range
+BACKSCATTER_RATIO = 0.85  # β_B / β_D (the revised model's two coefficients differ; Akkaynak & Treibitz 2018)
+VEIL_PATH_M = 5.0  # the veiling light's colour: daylight after this much water of the type
+VEIL_BRIGHTNESS = (0.40, 0.45)  # the veiling light's brightest channel, clear .. turbid
+
+
+def _band_mean(kd: tuple[float, ...]) -> tuple[float, float, float]:
+    """(R, G, B) β_D of a type: the mean K_d over 600-650, 525-575 and 450-500 nm."""
+    return (round(sum(kd[6:9]) / 3, 6), round(sum(kd[3:6]) / 3, 6), round(sum(kd[0:3]) / 3, 6))
+
+
+BETA_D: dict[str, tuple[float, float, float]] = {k: _band_mean(v) for k, v in JERLOV_KD.items()}
+N_TYPES = len(JERLOV_TYPES)
 
 
 @dataclass(frozen=True)
 class Appearance:
-    turbidity: float  # 0: clear ocean (Jerlov I) .. 1: turbid coastal; where the water sits on the range
+    water_type: str  # the Jerlov type nearest to `jerlov_index`
+    jerlov_index: float  # 0 (type I) .. 8 (7C), log-linear between neighbouring types
+    turbidity: float  # jerlov_index / 8: 0 clear ocean .. 1 turbid coastal
     beta_d: tuple[float, float, float]  # attenuation 1/m (R, G, B)
     beta_b: tuple[float, float, float]  # backscatter 1/m
     b_inf: tuple[float, float, float]  # veiling light 0..1
     sun_elevation_deg: float  # 90: overhead
     sun_gain: float  # downwelling light at the camera's depth relative to the surface's, 0..1
+    caustics: float  # contrast of the sunlight's caustic pattern on the seabed, 0..1
     lamps: bool
     particles_per_mpx: float  # suspended particles in view per megapixel
+    particle_size_mm: float  # a marine-snow flake's diameter (its image size falls with its range)
     noise_std: float  # Gaussian sensor noise, of full scale
     blur_px: float  # Gaussian blur sigma, pixels (0: none)
     jpeg_quality: int
@@ -53,42 +86,91 @@ class Appearance:
 
 
 def water_at(turbidity: float) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
-    """(β_D, β_B, B∞) at a point of the Jerlov range: log-linear in β, linear in the veiling light."""
-    t = float(np.clip(turbidity, 0.0, 1.0))
+    """(β_D, β_B, B∞) at a point of the Jerlov range (0 type I .. 1 type 7C): β_D log-linear between the
+    neighbouring types' values; β_B = 0.85 β_D; B∞ the colour of daylight after 5 m of that water, its brightest
+    channel 0.40 (clear) .. 0.45 (turbid)."""
+    x = float(np.clip(turbidity, 0.0, 1.0)) * (N_TYPES - 1)
+    k = min(int(x), N_TYPES - 2)
+    f = x - k
+    a, b = BETA_D[JERLOV_TYPES[k]], BETA_D[JERLOV_TYPES[k + 1]]
+    beta_d = tuple(round(math.exp((1 - f) * math.log(p) + f * math.log(q)), 6) for p, q in zip(a, b, strict=True))
+    beta_b = tuple(round(BACKSCATTER_RATIO * v, 6) for v in beta_d)
+    light = [math.exp(-v * VEIL_PATH_M) for v in beta_d]
+    top = VEIL_BRIGHTNESS[0] + (VEIL_BRIGHTNESS[1] - VEIL_BRIGHTNESS[0]) * x / (N_TYPES - 1)
+    b_inf = tuple(round(top * v / max(light), 6) for v in light)
+    return beta_d, beta_b, b_inf
 
-    def lerp_log(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, ...]:
-        return tuple(round(math.exp((1 - t) * math.log(x) + t * math.log(y)), 6) for x, y in zip(a, b, strict=True))
 
-    b_inf = tuple(round((1 - t) * x + t * y, 6) for x, y in zip(CLEAR.b_inf, TURBID.b_inf, strict=True))
-    return lerp_log(CLEAR.beta_d, TURBID.beta_d), lerp_log(CLEAR.beta_b, TURBID.beta_b), b_inf
+def water_type_of(turbidity: float) -> str:
+    """The Jerlov type nearest to a point of the range."""
+    return JERLOV_TYPES[math.floor(float(np.clip(turbidity, 0.0, 1.0)) * (N_TYPES - 1) + 0.5)]
 
 
-def sample(rng: np.random.Generator, camera_depth_m: float = 3.0,
-           turbidity_range: tuple[float, float] = (0.0, 1.0)) -> Appearance:
-    """One random appearance. turbidity_range: the part of the Jerlov range to draw from (hold a water type
-    out of training by leaving it out here)."""
+def parse_water_types(text: str) -> list[str]:
+    """'I,3C' → ['I', '3C']; ValueError naming the known types for an unknown one."""
+    names = [t.strip().upper() for t in text.split(",") if t.strip()]
+    bad = [t for t in names if t not in JERLOV_KD]
+    if bad or not names:
+        raise ValueError(f"unknown Jerlov water type {bad[0] if bad else repr(text)}; known: {', '.join(JERLOV_TYPES)}")
+    return names
+
+
+def allowed_types(turbidity_range: tuple[float, float] = (0.0, 1.0), only: Sequence[str] | None = None,
+                  exclude: Sequence[str] = ()) -> list[str]:
+    """The Jerlov types a frame may be drawn in: those whose part of the range ([k − ½, k + ½]/8) meets
+    turbidity_range, in `only` (None: all), not in `exclude`. ValueError when none is left."""
     lo, hi = turbidity_range
     if not (0.0 <= lo <= hi <= 1.0):
         raise ValueError(f"turbidity range must satisfy 0 <= lo <= hi <= 1, found {turbidity_range}")
+    out = []
+    for k, name in enumerate(JERLOV_TYPES):
+        a, b = max((k - 0.5) / (N_TYPES - 1), 0.0), min((k + 0.5) / (N_TYPES - 1), 1.0)
+        if b >= lo and a <= hi and (only is None or name in only) and name not in exclude:
+            out.append(name)
+    if not out:
+        raise ValueError("no Jerlov water type is left to draw from (turbidity range, water types, held-out type)")
+    return out
+
+
+def sample(rng: np.random.Generator, camera_depth_m: float = 3.0,
+           turbidity_range: tuple[float, float] = (0.0, 1.0), only: Sequence[str] | None = None,
+           exclude: Sequence[str] = ()) -> Appearance:
+    """One random appearance. The water: a type drawn uniformly from `allowed_types(...)`, then a point within
+    that type's part of the range (and turbidity_range), so a held-out type's water is never drawn."""
+    types = allowed_types(turbidity_range, only, exclude)
+    name = types[int(rng.integers(len(types)))]
+    k = JERLOV_TYPES.index(name)
+    lo = max((k - 0.5) / (N_TYPES - 1), turbidity_range[0], 0.0)
+    hi = min((k + 0.5) / (N_TYPES - 1), turbidity_range[1], 1.0)
     t = float(rng.uniform(lo, hi))
+    if water_type_of(t) != name:  # a cell's upper edge (k + ½) belongs to the next type: stay inside this one
+        t = math.nextafter(hi, lo)
     beta_d, beta_b, b_inf = water_at(t)
     elev = float(rng.uniform(20.0, 90.0))
     # downwelling light fades with depth at about the green attenuation; a low sun enters the water weaker
-    sun = math.sin(math.radians(elev)) * math.exp(-beta_d[1] * max(camera_depth_m, 0.0))
+    depth = max(camera_depth_m, 0.0)
+    sun = math.sin(math.radians(elev)) * math.exp(-beta_d[1] * depth)
+    # caustics: strong under a high sun in shallow clear water, gone within a few metres or in turbid water
+    caustics = float(rng.uniform(0.0, 0.6)) * math.sin(math.radians(elev)) * math.exp(-depth / 3.0) * (1 - t) ** 2
 
     def gains(spread: float) -> tuple[float, float, float]:
         g = rng.uniform(1 - spread, 1 + spread, 3) * rng.uniform(0.8, 1.2)
         return tuple(round(float(x), 4) for x in g)  # type: ignore[return-value]
 
     return Appearance(
+        water_type=name,
+        jerlov_index=round(t * (N_TYPES - 1), 4),
         turbidity=round(t, 4),
         beta_d=beta_d,  # type: ignore[arg-type]
         beta_b=beta_b,  # type: ignore[arg-type]
         b_inf=b_inf,  # type: ignore[arg-type]
         sun_elevation_deg=round(elev, 2),
         sun_gain=round(float(np.clip(sun, 0.0, 1.0)), 4),
+        caustics=round(caustics, 4),
         lamps=bool(rng.random() < 0.5),
         particles_per_mpx=round(float(rng.uniform(0.0, 4000.0) * (0.3 + t)), 1),
+        # flakes grow with depth (aggregation below the mixed layer): 0.5-2 mm near the surface, up to 4 mm
+        particle_size_mm=round(float(rng.uniform(0.5, 2.0)) * (1.0 + min(depth, 20.0) / 20.0), 3),
         noise_std=round(float(rng.uniform(0.003, 0.03)), 4),
         blur_px=round(float(rng.choice([0.0, rng.uniform(0.3, 1.5)])), 3),
         jpeg_quality=int(rng.integers(55, 96)),
@@ -97,31 +179,56 @@ def sample(rng: np.random.Generator, camera_depth_m: float = 3.0,
     )
 
 
+def _caustic_pattern(shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
+    """A caustic net in image space (0..1): the product of two sets of crossed wavefronts, sharpened."""
+    h, w = shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    acc = np.zeros((h, w), np.float32)
+    for _ in range(3):
+        ang = rng.uniform(0, math.pi)
+        freq = rng.uniform(0.08, 0.2)
+        ph = rng.uniform(0, 2 * math.pi)
+        acc += np.cos(freq * (xx * math.cos(ang) + yy * math.sin(ang)) + ph).astype(np.float32)
+    return ((acc / 3.0 + 1.0) / 2.0) ** 4
+
+
 def apply(rgb: np.ndarray, range_m: np.ndarray, seg: np.ndarray, ray_cos: np.ndarray, app: Appearance,
-          rng: np.random.Generator) -> np.ndarray:
+          rng: np.random.Generator, fx: float | None = None) -> np.ndarray:
     """In-air render (uint8 H×W×3), range along each ray (m, inf open water), segmentation (class ids) and the
-    cosine of each ray to the optical axis → the underwater image (uint8) of this appearance, before JPEG."""
+    cosine of each ray to the optical axis → the underwater image (uint8) of this appearance, before JPEG.
+    fx: the focal length in pixels, for the marine snow's image size (None: the image's width / 1.68, the
+    simulator's 80° horizontal field of view)."""
+    h, w = rgb.shape[:2]
+    fx = w / 1.678 if fx is None else fx
     j = rgb.astype(np.float32)
     for cls, gain in ((SEABED, app.seabed_gain), (STRUCTURE, app.structure_gain)):
         m = seg == cls
         j[m] *= np.asarray(gain, np.float32)
     # daylight from above: rays looking down at the bed get less of it than the upper image, more with a high sun
-    h = rgb.shape[0]
     rows = np.linspace(1.0, 0.0, h, dtype=np.float32)[:, None, None]
     sun = app.sun_gain * (0.75 + 0.25 * rows * math.sin(math.radians(app.sun_elevation_deg)))
+    if app.caustics > 0:
+        bed = (seg == SEABED)[..., None]
+        sun = sun * np.where(bed, 1.0 + app.caustics * (2.0 * _caustic_pattern((h, w), rng)[..., None] - 0.5), 1.0)
     lamp = lamp_falloff(range_m, ray_cos) if app.lamps else None
     light = sun if lamp is None else np.clip(sun + lamp[..., None], 0.0, 2.0)
     j = np.clip(j * light, 0, 255).astype(np.uint8)
-    img = form_image(j, range_m, app.water, None, app.noise_std, rng).astype(np.float32)
-    n = rng.poisson(app.particles_per_mpx * rgb.shape[0] * rgb.shape[1] / 1e6)
+    img: np.ndarray = form_image(j, range_m, app.water, None, app.noise_std, rng).astype(np.float32)
+    n = rng.poisson(app.particles_per_mpx * h * w / 1e6)
     if n:
-        # marine snow: each particle at a random range in front of the scene, lit like the water it floats in
-        ys, xs = rng.integers(0, rgb.shape[0], n), rng.integers(0, rgb.shape[1], n)
+        # marine snow: each flake at a random range in front of the scene, lit like the water it floats in,
+        # its image diameter fx·size/range (sub-pixel flakes are points, softened by the blur below)
+        ys, xs = rng.integers(0, h, n), rng.integers(0, w, n)
         r = rng.uniform(0.3, 4.0, n)
         vis = r < np.where(np.isfinite(range_m[ys, xs]), range_m[ys, xs], np.inf)
-        glow = np.zeros(rgb.shape[:2], np.float32)
+        glow: np.ndarray = np.zeros((h, w), np.float32)
         bright = 0.35 + 0.65 * np.exp(-np.asarray(app.beta_d[1]) * r) * (1.0 if app.lamps else app.sun_gain)
-        np.maximum.at(glow, (ys[vis], xs[vis]), bright[vis])
+        radius = fx * app.particle_size_mm * 1e-3 / 2 / r
+        small = vis & (radius < 1.0)
+        np.maximum.at(glow, (ys[small], xs[small]), bright[small])
+        for y, x, rad, b in zip(ys[vis & ~small], xs[vis & ~small], radius[vis & ~small], bright[vis & ~small],
+                                strict=True):
+            cv2.circle(glow, (int(x), int(y)), int(round(rad)), float(b), -1, cv2.LINE_AA)
         glow = cv2.GaussianBlur(glow, (3, 3), 0.6)
         img = img + 255.0 * glow[..., None] * np.asarray([0.9, 1.0, 1.0], np.float32)
     if app.blur_px > 0:

@@ -49,10 +49,16 @@ def splits_for(worlds: list[str]) -> dict[str, list[str]]:
 
 def generate(out: Path, worlds: list[str], frames_per_world: int, seed: int = 0,
              progress: bool = True, executor: WorldsExecutor | None = None,
-             appearance: str = "fixed", turbidity: tuple[float, float] = (0.0, 1.0)) -> dict[str, Any]:
+             appearance: str = "fixed", turbidity: tuple[float, float] = (0.0, 1.0),
+             water: list[str] | None = None, held_out_water: str | None = None,
+             camera_tilt_deg: float = 0.0) -> dict[str, Any]:
     """Every world's frames under `out`, then the manifest. executor None: one world after another here; else
     the worlds go to it (e.g. each a Ray task whose files come back here: aquabev/ray_executor.py); worlds are
-    independent and seeded by their id, so the dataset is the same either way."""
+    independent and seeded by their id, so the dataset is the same either way. appearance "random": each frame's
+    water is a Jerlov type of `water` (None: all) within `turbidity`, never `held_out_water` (ValueError when
+    none is left)."""
+    if appearance == "random":
+        look.allowed_types(turbidity, water, _excluded(held_out_water))
     out.mkdir(parents=True, exist_ok=True)
     cfg = SimConfig(seed=seed)
     fx, fy, cx, cy = cfg.intrinsics()
@@ -69,38 +75,52 @@ def generate(out: Path, worlds: list[str], frames_per_world: int, seed: int = 0,
 
             per_world = executor(worlds, render_world,
                                  {"frames_per_world": frames_per_world, "seed": seed,
-                                  "appearance": appearance, "turbidity": turbidity}, out, on_world=on_world)
+                                  "appearance": appearance, "turbidity": turbidity, "water": water,
+                                  "held_out_water": held_out_water, "camera_tilt_deg": camera_tilt_deg},
+                                 out, on_world=on_world)
         else:
             per_world = []
             for i, wid in enumerate(worlds):
                 per_world.append(render_world(out, wid, frames_per_world, seed, advance=lambda: bar.advance(task),
-                                              appearance=appearance, turbidity=turbidity))
+                                              appearance=appearance, turbidity=turbidity, water=water,
+                                              held_out_water=held_out_water, camera_tilt_deg=camera_tilt_deg))
                 # poses dropped for clearance leave a world short of frames_per_world: settle the bar per world
                 bar.update(task, completed=(i + 1) * frames_per_world)
     for world_frames, world_files in per_world:
         frames += world_frames
         files += world_files
     grid = asdict(DEFAULT_GRID)
-    manifest = {"version": 1, "grid": grid, "appearance": appearance_manifest(cfg, appearance, turbidity),
+    manifest = {"version": 1, "grid": grid,
+                "appearance": appearance_manifest(cfg, appearance, turbidity, water, held_out_water),
                 "camera": {"width": cfg.camera_width, "height": cfg.camera_height,
-                           "fx": fx, "fy": fy, "cx": cx, "cy": cy},
+                           "fx": fx, "fy": fy, "cx": cx, "cy": cy, "tilt_deg": float(camera_tilt_deg)},
                 "splits": splits_for(worlds), "frames": frames, "files": sorted(files + ["manifest.json"])}
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
     return manifest
 
 
-def appearance_manifest(cfg: Any, appearance: str, turbidity: tuple[float, float]) -> dict[str, Any]:
+def _excluded(held_out_water: str | None) -> list[str]:
+    return [] if held_out_water is None else [held_out_water]
+
+
+def appearance_manifest(cfg: Any, appearance: str, turbidity: tuple[float, float],
+                        water: list[str] | None = None, held_out_water: str | None = None) -> dict[str, Any]:
     """How the frames look, for the manifest: fixed (the simulator camera's one look) or random (each frame's
-    parameters are in its own entry)."""
+    parameters are in its own entry; here the Jerlov types drawn from, the held-out one, their β_D)."""
     if appearance == "fixed":
         return {"mode": "fixed", "water_type": cfg.water_type, "visibility_m": cfg.visibility_m,
                 "lights": cfg.lights, "noise_std": 0.01, "jpeg_quality": cfg.jpeg_quality}
-    return {"mode": "random", "turbidity_range": list(turbidity), "model": "sim_shim/appearance.py"}
+    types = look.allowed_types(turbidity, water, _excluded(held_out_water))
+    return {"mode": "random", "turbidity_range": list(turbidity), "water_types": types,
+            "held_out_water": held_out_water, "jerlov_beta_d": {k: list(look.BETA_D[k]) for k in types},
+            "model": "sim_shim/appearance.py"}
 
 
 def render_world(out: Path, wid: str, frames_per_world: int, seed: int = 0,
                  advance: Callable[[], None] | None = None, appearance: str = "fixed",
-                 turbidity: tuple[float, float] = (0.0, 1.0)) -> tuple[list[dict[str, Any]], list[str]]:
+                 turbidity: tuple[float, float] = (0.0, 1.0), water: list[str] | None = None,
+                 held_out_water: str | None = None,
+                 camera_tilt_deg: float = 0.0) -> tuple[list[dict[str, Any]], list[str]]:
     """One world's frames, written under out/WORLD: (the manifest's frame entries, the files). Its own random
     streams come from (seed, world id), so worlds can be rendered in any order, on any machine. appearance
     "random": each frame's look drawn from its own stream (seed, world, index), recorded in its entry; the
@@ -109,7 +129,7 @@ def render_world(out: Path, wid: str, frames_per_world: int, seed: int = 0,
     fx, fy, _cx, _cy = cfg.intrinsics()
     frames: list[dict[str, Any]] = []
     files: list[str] = []
-    sim = Simulator(SimConfig(world=wid, seed=seed))
+    sim = Simulator(SimConfig(world=wid, seed=seed), camera_tilt_deg=camera_tilt_deg)
     labeler = truth.GeometryLabeler(sim.world, sim.model)
     rng = np.random.default_rng([seed, zlib.crc32(wid.encode())])
     per = [frames_per_world // 3 + (1 if k < frames_per_world % 3 else 0) for k in range(3)]
@@ -126,8 +146,9 @@ def render_world(out: Path, wid: str, frames_per_world: int, seed: int = 0,
                 air, range_m, ray_cos = sim.render_in_air()
                 seg = sim.render_segmentation(reuse_scene=True)
                 frame_rng = np.random.default_rng([seed, zlib.crc32(wid.encode()), index, 1])
-                app = look.sample(frame_rng, camera_depth_m=max(d, 0.0), turbidity_range=turbidity)
-                rgb = look.apply(air, range_m, seg, ray_cos, app, frame_rng)
+                app = look.sample(frame_rng, camera_depth_m=max(d, 0.0), turbidity_range=turbidity, only=water,
+                                  exclude=_excluded(held_out_water))
+                rgb = look.apply(air, range_m, seg, ray_cos, app, frame_rng, fx=fx)
                 depth = range_m * ray_cos
                 quality = app.jpeg_quality
                 entry = {"appearance": app.to_dict()}

@@ -26,10 +26,14 @@ LABEL_SUPERSAMPLE = 2  # the render-based labels use depth and segmentation rend
 
 
 class Simulator:
-    def __init__(self, config: SimConfig, world: World | None = None, start_ns: int = 0, render: bool = True):
+    def __init__(self, config: SimConfig, world: World | None = None, start_ns: int = 0, render: bool = True,
+                 camera_tilt_deg: float = 0.0):
+        """`camera_tilt_deg`: the camera's downward tilt, the profile's `[camera].tilt_deg` (bus/config.py)."""
         self.config = config
+        self.camera_tilt_deg = float(camera_tilt_deg)
         self.world = world if world is not None else make_world(config.world)
-        self.model = mujoco.MjModel.from_xml_string(world_mjcf(self.world, config.vfov_deg()))
+        self.model = mujoco.MjModel.from_xml_string(world_mjcf(self.world, config.vfov_deg(),
+                                                               camera_tilt_deg=self.camera_tilt_deg))
         self.model.opt.timestep = config.physics_dt_s
         self.data = mujoco.MjData(self.model)
         self.vehicle = MuJoCoVehicle(self.model, self.data)

@@ -123,8 +123,17 @@ def mix(command6: np.ndarray | tuple[float, ...]) -> np.ndarray:
     return u / peak if peak > 1.0 else u
 
 
-def vehicle_mjcf(pos_ned: tuple[float, float, float], yaw: float, fovy_deg: float = 50.0) -> tuple[str, str]:
-    """(worldbody XML of the vehicle, actuator XML)."""
+def camera_xyaxes(tilt_deg: float) -> str:
+    """MJCF `xyaxes` of the camera in the body (FLU): image right is the body's right (-y); image up is the
+    body's up turned forward by the tilt, so the view axis (-z of the camera) is forward and `tilt_deg` down."""
+    t = math.radians(tilt_deg)
+    return f"0 -1 0 {math.sin(t):.9g} 0 {math.cos(t):.9g}"
+
+
+def vehicle_mjcf(pos_ned: tuple[float, float, float], yaw: float, fovy_deg: float = 50.0,
+                 camera_tilt_deg: float = 0.0) -> tuple[str, str]:
+    """(worldbody XML of the vehicle, actuator XML). The camera `rov_cam` looks forward, pitched down by
+    `camera_tilt_deg` (the profile's `[camera].tilt_deg`; bus/frames.py camera_to_body is the same mount)."""
     p = ned_to_mj(pos_ned)
     q = quat_ned_to_mj((0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
     sites, acts = [], []
@@ -141,7 +150,8 @@ def vehicle_mjcf(pos_ned: tuple[float, float, float], yaw: float, fovy_deg: floa
       <inertial pos="0 0 0" mass="{MASS_KG}" diaginertia="{INERTIA[0]} {INERTIA[1]} {INERTIA[2]}"/>
       <geom name="rov_hull" type="box" size="{HULL_HALF[0]} {HULL_HALF[1]} {HULL_HALF[2]}" mass="0"
             rgba="0.1 0.1 0.12 1" group="3" contype="1" conaffinity="1"/>
-      <camera name="rov_cam" pos="{cam[0]:g} {cam[1]:g} {cam[2]:g}" xyaxes="0 -1 0 0 0 1" fovy="{fovy_deg:.6f}"/>
+      <camera name="rov_cam" pos="{cam[0]:g} {cam[1]:g} {cam[2]:g}" xyaxes="{camera_xyaxes(camera_tilt_deg)}"
+              fovy="{fovy_deg:.6f}"/>
       <site name="rov_sonar" pos="{son[0]:g} {son[1]:g} {son[2]:g}" size="0.02"/>
       {"".join(sites)}
     </body>"""

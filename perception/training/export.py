@@ -76,6 +76,7 @@ def metadata(net: AquaBevNet, ck: dict[str, Any], cam_hw: tuple[int, int]) -> di
         "aquabev.data_digest": str(ck.get("data_digest", "")),
         "aquabev.config_digest": str(ck.get("config_digest", "")),
         "aquabev.camera": json.dumps(ck.get("camera", {})),
+        "aquabev.camera_tilt_deg": str(float(ck.get("camera", {}).get("tilt_deg", 0.0))),  # the manifest's tilt
         "aquabev.parity_bound": str(PARITY_BOUND),
     }
 

@@ -71,7 +71,8 @@ def _seabed_xml(world: World) -> tuple[str, str]:
     return asset, geom
 
 
-def world_mjcf(world: World, fovy_deg: float = 50.0, offscreen: tuple[int, int] = (640, 480)) -> str:
+def world_mjcf(world: World, fovy_deg: float = 50.0, offscreen: tuple[int, int] = (640, 480),
+               camera_tilt_deg: float = 0.0) -> str:
     materials: dict[tuple[str, tuple[float, ...]], str] = {}
 
     def material(p: Part) -> str:
@@ -94,7 +95,7 @@ def world_mjcf(world: World, fovy_deg: float = 50.0, offscreen: tuple[int, int] 
         mats.append(f'<material name="{name}" rgba="{_fmt(rgba)}" specular="0.1" shininess="0.1"'
                     + (f' texture="{tx}" texrepeat="2 2"' if tx else "") + "/>")
     n, e, d, yaw = world.start
-    rov_body, rov_act = vehicle_mjcf((n, e, d), yaw, fovy_deg)
+    rov_body, rov_act = vehicle_mjcf((n, e, d), yaw, fovy_deg, camera_tilt_deg)
     size_n, size_e = sb.n1 - sb.n0, sb.e1 - sb.e0
     sun_z = -world.surface_depth + 5
     return f"""<mujoco model="{world.id}">

@@ -1,27 +1,52 @@
 """Appearance randomization (sim_shim/appearance.py): the same pose under other water looks different and has
-the same labels; every frame's parameters are in the manifest; the fixed look is the simulator camera's."""
+the same labels; every frame's parameters are in the manifest; the fixed look is the simulator camera's, byte for
+byte; a held-out water type is never drawn."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
 from sim_shim import appearance as look
 from sim_shim import dataset
+from sim_shim.config import SimConfig
+from sim_shim.simulator import Simulator
 from tests.conftest import run_cli
 
 
-def test_the_jerlov_range_runs_from_clear_to_turbid_and_red_fades_first() -> None:
-    clear, turbid = look.water_at(0.0), look.water_at(1.0)
-    assert clear[0] == pytest.approx(look.CLEAR.beta_d) and turbid[0] == pytest.approx(look.TURBID.beta_d)
-    mid = look.water_at(0.5)[0]
-    assert all(a < m < b for a, m, b in zip(clear[0], mid, turbid[0], strict=True))
-    for t in (0.0, 0.3, 1.0):
-        bd = look.water_at(t)[0]
-        assert bd[0] == max(bd)  # red has the largest attenuation everywhere on the range
+def test_the_water_is_jerlovs_from_clear_ocean_to_turbid_coastal() -> None:
+    # type I: the band means of Jerlov's K_d (600-650, 525-575, 450-500 nm)
+    assert look.BETA_D["I"] == pytest.approx(((0.235 + 0.305 + 0.36) / 3, (0.043 + 0.063 + 0.089) / 3,
+                                              (0.019 + 0.018 + 0.027) / 3), abs=1e-6)
+    assert look.water_at(0.0)[0] == pytest.approx(look.BETA_D["I"])
+    assert look.water_at(1.0)[0] == pytest.approx(look.BETA_D["7C"])
+    assert look.water_type_of(0.0) == "I" and look.water_type_of(1.0) == "7C" and look.water_type_of(0.5) == "III"
+    seq = [look.water_at(k / 8)[0] for k in range(9)]
+    for c in range(3):  # each channel attenuates more from one type to the next
+        assert all(a[c] <= b[c] for a, b in zip(seq, seq[1:], strict=False))
+    assert look.BETA_D["I"][0] == max(look.BETA_D["I"])  # clear ocean: red fades first (blue water)
+    assert look.BETA_D["7C"][1] == min(look.BETA_D["7C"])  # turbid coastal: green carries furthest
+    b_inf_i, b_inf_7 = look.water_at(0.0)[2], look.water_at(1.0)[2]
+    assert max(b_inf_i) == b_inf_i[2] and max(b_inf_7) == b_inf_7[1]  # blue veil offshore, green inshore
+
+
+def test_a_held_out_type_is_never_drawn_and_each_type_can_be_drawn_alone() -> None:
+    rng = np.random.default_rng(0)
+    drawn = {look.sample(rng, exclude=["5C"]).water_type for _ in range(400)}
+    assert drawn == set(look.JERLOV_TYPES) - {"5C"}
+    for name in ("I", "III", "7C"):
+        apps = [look.sample(rng, only=[name]) for _ in range(50)]
+        assert {a.water_type for a in apps} == {name}
+        assert all(look.water_type_of(a.turbidity) == name for a in apps)
+    assert look.allowed_types((0.0, 0.1)) == ["I", "IA"]
+    with pytest.raises(ValueError, match="turbidity range"):
+        look.sample(np.random.default_rng(0), turbidity_range=(0.8, 0.2))
+    with pytest.raises(ValueError, match="no Jerlov water type"):
+        look.sample(np.random.default_rng(0), only=["7C"], exclude=["7C"])
 
 
 def test_two_waters_of_one_scene_differ_and_one_appearance_repeats() -> None:
@@ -32,35 +57,69 @@ def test_two_waters_of_one_scene_differ_and_one_appearance_repeats() -> None:
     seg = np.ones((36, 64), np.uint8)
     seg[:10] = 0
     cos = np.ones((36, 64), np.float32)
-    a = look.sample(np.random.default_rng(1), turbidity_range=(0.0, 0.1))
-    b = look.sample(np.random.default_rng(2), turbidity_range=(0.9, 1.0))
+    a = look.sample(np.random.default_rng(1), only=["I"])
+    b = look.sample(np.random.default_rng(1), only=["7C"])
     ia = look.apply(air, rng_m, seg, cos, a, np.random.default_rng(5))
     ib = look.apply(air, rng_m, seg, cos, b, np.random.default_rng(5))
     assert np.abs(ia.astype(int) - ib.astype(int)).mean() > 5
     assert np.array_equal(ia, look.apply(air, rng_m, seg, cos, a, np.random.default_rng(5)))
-    with pytest.raises(ValueError, match="turbidity range"):
-        look.sample(np.random.default_rng(0), turbidity_range=(0.8, 0.2))
 
 
-def test_random_and_fixed_datasets_have_the_same_poses_and_labels_and_other_images(tmp_path: Path) -> None:
-    fixed = dataset.generate(tmp_path / "f", ["L-1"], 3, seed=0, progress=False, appearance="fixed")
-    rand = dataset.generate(tmp_path / "r", ["L-1"], 3, seed=0, progress=False, appearance="random")
-    assert fixed["appearance"]["mode"] == "fixed" and rand["appearance"]["mode"] == "random"
-    assert [f["pose"] for f in fixed["frames"]] == [f["pose"] for f in rand["frames"]]
-    params = [f["appearance"] for f in rand["frames"]]
-    assert all("appearance" not in f for f in fixed["frames"])
-    assert all({"turbidity", "beta_d", "lamps", "jpeg_quality", "seabed_gain"} <= p.keys() for p in params)
-    assert len({json.dumps(p, sort_keys=True) for p in params}) == 3  # each frame its own look
-    for f, r in zip(fixed["frames"], rand["frames"], strict=True):
-        la, lb = np.load(tmp_path / "f" / f["labels"]), np.load(tmp_path / "r" / r["labels"])
-        assert all(np.array_equal(la[k], lb[k]) for k in la.files)  # the geometry, and so the labels, is the same
-        assert (tmp_path / "f" / f["rgb"]).read_bytes() != (tmp_path / "r" / r["rgb"]).read_bytes()
-        da, db = np.load(tmp_path / "f" / f["depth"]), np.load(tmp_path / "r" / r["depth"])
-        assert np.allclose(da, db, atol=1e-4)
+def _labels_equal(root_a: Path, fa: dict, root_b: Path, fb: dict) -> bool:
+    la, lb = np.load(root_a / fa["labels"]), np.load(root_b / fb["labels"])
+    return la.files == lb.files and all(np.array_equal(la[k], lb[k]) for k in la.files)
 
 
-def test_a_turbidity_range_outside_0_1_is_exit_2(tmp_path: Path) -> None:
+def test_same_poses_under_two_waters_differ_in_the_image_only_and_fixed_is_the_live_camera(tmp_path: Path) -> None:
+    clear = dataset.generate(tmp_path / "i", ["L-1"], 2, seed=0, progress=False, appearance="random", water=["I"])
+    turbid = dataset.generate(tmp_path / "c", ["L-1"], 2, seed=0, progress=False, appearance="random", water=["7C"])
+    fixed = dataset.generate(tmp_path / "f", ["L-1"], 2, seed=0, progress=False, appearance="fixed")
+    assert clear["appearance"]["water_types"] == ["I"] and turbid["appearance"]["water_types"] == ["7C"]
+    assert [f["pose"] for f in clear["frames"]] == [f["pose"] for f in turbid["frames"]] \
+        == [f["pose"] for f in fixed["frames"]]
+    for fc, ft, ff in zip(clear["frames"], turbid["frames"], fixed["frames"], strict=True):
+        assert fc["appearance"]["water_type"] == "I" and ft["appearance"]["water_type"] == "7C"
+        keys = {"beta_d", "b_inf", "lamps", "particle_size_mm", "jpeg_quality", "seabed_gain", "caustics"}
+        assert keys <= fc["appearance"].keys()
+        assert fc["appearance"]["beta_d"] != ft["appearance"]["beta_d"]
+        ic = cv2.imread(str(tmp_path / "i" / fc["rgb"])).astype(int)
+        it = cv2.imread(str(tmp_path / "c" / ft["rgb"])).astype(int)
+        assert np.abs(ic - it).mean() > 5  # the images differ ...
+        assert _labels_equal(tmp_path / "i", fc, tmp_path / "c", ft)  # ... the labels do not
+        assert _labels_equal(tmp_path / "i", fc, tmp_path / "f", ff)
+        assert np.allclose(np.load(tmp_path / "i" / fc["depth"]), np.load(tmp_path / "f" / ff["depth"]), atol=1e-4)
+        assert "appearance" not in ff
+    # --appearance fixed: exactly the live simulator camera's image (aquabev-v1's look), JPEG bytes and all
+    cfg = SimConfig(world="L-1", seed=0)
+    sim = Simulator(cfg)
+    f0 = fixed["frames"][0]
+    sim.set_pose(tuple(f0["pose"]["position"]), f0["pose"]["yaw"])
+    rgb, _ = sim.render_rgb()
+    sim.close()
+    ok, jpg = cv2.imencode(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
+    assert ok and jpg.tobytes() == (tmp_path / "f" / f0["rgb"]).read_bytes()
+    assert (tmp_path / "f" / f0["rgb"]).read_bytes() != (tmp_path / "i" / clear["frames"][0]["rgb"]).read_bytes()
+
+
+def test_a_held_out_water_type_never_appears_in_the_training_split(tmp_path: Path) -> None:
+    # I and IA are the types of turbidity 0 .. 0.1; without the hold-out about half the frames would be IA
+    m = dataset.generate(tmp_path / "h", ["L-1", "pool"], 4, seed=0, progress=False, appearance="random",
+                         turbidity=(0.0, 0.1), held_out_water="IA")
+    assert m["appearance"]["held_out_water"] == "IA" and m["appearance"]["water_types"] == ["I"]
+    train = [f for f in m["frames"] if f["world"] in m["splits"]["train"]]
+    assert train and all(f["appearance"]["water_type"] == "I" for f in train)
+    assert all(f["appearance"]["water_type"] != "IA" for f in m["frames"])
+    saved = json.loads((tmp_path / "h" / "manifest.json").read_text())
+    assert [f["appearance"] for f in saved["frames"]] == [f["appearance"] for f in m["frames"]]
+
+
+@pytest.mark.parametrize(("args", "where"), [(("--turbidity", "0.5", "1.5"), "--turbidity"),
+                                              (("--water", "8C"), "--water"),
+                                              (("--held-out-water", "5C,7C"), "--held-out-water"),
+                                              (("--water", "7C", "--held-out-water", "7C"), "no Jerlov water type"),
+                                              (("--appearance", "fixed", "--water", "I"), "--appearance random")])
+def test_bad_appearance_options_are_exit_2(tmp_path: Path, args: tuple[str, ...], where: str) -> None:
     r = run_cli("sim", "dataset", "--out", str(tmp_path / "d"), "--worlds", "L-1", "--frames-per-world", "1",
-                "--turbidity", "0.5", "1.5", "--quiet")
-    assert r.returncode == 2 and "--turbidity" in r.stderr and "Traceback" not in r.stderr
+                "--quiet", *args)
+    assert r.returncode == 2 and where in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "d").exists()
