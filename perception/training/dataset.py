@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import shutil
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -24,6 +27,7 @@ if TYPE_CHECKING:
 
 LABEL_KEYS = ("structure", "target", "observability")
 DEPTH_CLIP_M = 8.0
+CACHE_VERSION = 1  # bump when load_split's tensors change: old caches are then never read
 
 
 class DatasetError(Exception):
@@ -118,6 +122,72 @@ class Frames:
 
 
 def load_split(
+    root: Path,
+    split: str,
+    input_hw: tuple[int, int],
+    limit: int | None = None,
+    d_fill_cells: float = 1e3,
+    stride: int = 1,
+    cache: Path | None = None,
+) -> Frames:
+    """A split as tensors. With `cache` (a folder): the tensors are built once and kept there as .npy arrays
+    under a key of the split's data digest, the input size and the selection, then memory-mapped
+    (copy-on-write: runs side by side share the pages)."""
+    if cache is None:
+        return _load_split(root, split, input_hw, limit, d_fill_cells, stride)
+    return _cached_split(Path(root), split, input_hw, limit, d_fill_cells, stride, Path(cache))
+
+
+_ARRAYS = ("rgb", "depth", "first_hit", "ray_valid", "target_dist")
+
+
+def cache_key(root: Path, split: str, input_hw: tuple[int, int], limit: int | None, d_fill: float, stride: int) -> str:
+    sel = json.dumps([CACHE_VERSION, digest(root, (split,)), split, list(input_hw), limit or 0, d_fill, stride])
+    return f"{split}-{input_hw[0]}x{input_hw[1]}-{hashlib.sha256(sel.encode()).hexdigest()[:20]}"
+
+
+def _cached_split(
+    root: Path, split: str, input_hw: tuple[int, int], limit: int | None, d_fill: float, stride: int, cache: Path
+) -> Frames:
+    import torch
+
+    key = cache_key(root, split, input_hw, limit, d_fill, stride)
+    folder = cache / key
+    if not (folder / "meta.json").exists():
+        fr = _load_split(root, split, input_hw, limit, d_fill, stride)
+        arrays = {k: getattr(fr, k) for k in _ARRAYS}
+        arrays |= {f"bev_{k}": v for k, v in fr.labels.items()} | {f"pol_{k}": v for k, v in fr.polar.items()}
+        tmp: Path | None = None
+        try:
+            cache.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=cache))
+            for name, t in arrays.items():
+                np.save(tmp / f"{name}.npy", t.numpy())
+            (tmp / "meta.json").write_text(json.dumps({"fields": list(fr.labels), "meta": fr.meta}))
+            os.rename(tmp, folder)  # atomic; when a run side by side built it first, its copy stays
+        except OSError as e:
+            if tmp is not None:
+                shutil.rmtree(tmp, ignore_errors=True)
+            if not (folder / "meta.json").exists():
+                print(f"note: no frame cache in {cache} ({e.strerror or e}); the split stays in memory only")
+        return fr
+    meta = json.loads((folder / "meta.json").read_text())
+
+    def arr(name: str) -> torch.Tensor:
+        try:
+            return torch.from_numpy(np.load(folder / f"{name}.npy", mmap_mode="c"))
+        except (OSError, ValueError) as e:
+            raise DatasetError(f"{folder / name}.npy: unreadable cache ({e}); delete {folder}") from None
+
+    return Frames(
+        **{k: arr(k) for k in _ARRAYS},
+        labels={k: arr(f"bev_{k}") for k in meta["fields"]},
+        polar={k: arr(f"pol_{k}") for k in meta["fields"]},
+        meta=meta["meta"],
+    )
+
+
+def _load_split(
     root: Path,
     split: str,
     input_hw: tuple[int, int],

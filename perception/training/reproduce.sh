@@ -3,6 +3,10 @@
 #   perception/training/reproduce.sh DATA RUNS [ARMS...]
 # DATA: a dataset folder (docs/interfaces.md); RUNS: the run folder; ARMS: extra ablation arms to train
 # (rad sfp tgt distill) after base and nav. Run from the repository root. Re-running resumes.
+# The paper's seeded ablation (five arms x seeds 0,1,2, base stage shared per seed, two runs side by side):
+#   python -m aquabev train --ablation RUNS_ABL --data DATA --seeds 0,1,2 --jobs 2
+#   python -m aquabev eval --ablation RUNS_ABL --report RUNS_ABL/report --last-k 5
+# (perception/training/ablation.py; docs/perception.md "Training cost").
 set -euo pipefail
 DATA=${1:?dataset folder}
 RUNS=${2:?runs folder}

@@ -4,7 +4,13 @@ Stage `base`: AquaBEV on occupancy (+ the range-classification head). Stage `tea
 distillation weight is set): the same architecture fed RGB + true depth, on all fields. Stage `nav`: from
 the base weights, all fields' task losses + λa·L_anchor against a frozen copy of the base model + the
 configured objectives. Each stage checkpoints every epoch (`OUT/<stage>.pt`) and resumes from it;
-`OUT/metrics.jsonl` logs every step and every epoch's validation metrics; `OUT/model.pt` is the result.
+`OUT/metrics.jsonl` logs every step and every epoch's validation metrics (with the per-frame IoUs, for the
+ablation's bootstrap floor); `OUT/model.pt` is the result.
+
+Speed (docs/perception.md "Training cost"): the decoded, resized frames and every label tensor come from a
+memory-mapped cache (dataset.load_split(cache=...)); batches are assembled on a prefetch thread; in the nav
+stage the outputs of the frozen base model (L_anchor) and of the teacher (L_distill), which never change,
+are computed once per frame and flip, the first time a batch needs them, instead of at every step.
 """
 
 from __future__ import annotations
@@ -12,6 +18,8 @@ from __future__ import annotations
 import copy
 import json
 import math
+import queue
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -44,7 +52,59 @@ def model_config(cfg: settings.TrainConfig, in_channels: int = 3) -> ModelConfig
     )
 
 
-def make_batch(fr: ds.Frames, idx: np.ndarray, flip: np.ndarray | None = None) -> Batch:
+class StaticTargets:
+    """Per frame, unflipped and flipped: the frozen base model's occupancy logits (L_anchor) and the teacher's
+    structure polar logits (L_distill). Both networks are frozen and in eval mode, so these never change: each
+    (frame, flip) is computed the first time a batch needs it (on the prefetch thread, in one batch for the
+    batch's new ones) and then reused, instead of being recomputed at every step of every epoch."""
+
+    def __init__(self, fr: ds.Frames, frozen: AquaBevNet | None, teacher: AquaBevNet | None):
+        self.fr, self.frozen, self.teacher = fr, frozen, teacher
+        n = len(fr)
+        self.done = {f: np.zeros(n, bool) for f in (False, True)}
+        self.anchor: dict[bool, torch.Tensor] = {}
+        self.distill: dict[bool, torch.Tensor] = {}
+        self.computed = 0
+
+    def _fill(self, f: bool, idx: np.ndarray) -> None:
+        rgb, depth = self.fr.rgb[idx], self.fr.depth[idx]
+        if f:
+            rgb, depth = rgb.flip(-1), depth.flip(-1)
+        with torch.no_grad():
+            outs = []
+            if self.frozen is not None:
+                outs.append((self.anchor, self.frozen(ds.student_input(rgb))["bev"][:, 0]))
+            if self.teacher is not None:
+                outs.append((self.distill, self.teacher(ds.teacher_input(rgb, depth))["polar"][:, 1]))
+        for table, v in outs:
+            if f not in table:
+                table[f] = torch.zeros((len(self.fr), *v.shape[1:]), dtype=v.dtype)
+            table[f][torch.from_numpy(idx)] = v
+        self.done[f][idx] = True
+        self.computed += len(idx)
+
+    def add_to(self, b: Batch, idx: np.ndarray, flip: np.ndarray | None) -> None:
+        if self.frozen is None and self.teacher is None:
+            return
+        fl = np.zeros(len(idx), bool) if flip is None else np.asarray(flip, bool)
+        for f in (False, True):
+            need = np.unique(idx[(fl == f) & ~self.done[f][idx]])
+            if need.size:
+                self._fill(f, need)
+        sel = torch.from_numpy(fl)
+        for key, table in (("static_anchor", self.anchor), ("static_distill", self.distill)):
+            if not table:
+                continue
+            v = table[False][idx] if False in table else None
+            if True in table:
+                vt = table[True][idx]
+                v = vt if v is None else torch.where(sel.view(-1, *([1] * (vt.dim() - 1))), vt, v)
+            b[key] = v
+
+
+def make_batch(
+    fr: ds.Frames, idx: np.ndarray, flip: np.ndarray | None = None, static: StaticTargets | None = None
+) -> Batch:
     b: Batch = {
         "rgb": fr.rgb[idx],
         "depth": fr.depth[idx],
@@ -64,7 +124,45 @@ def make_batch(fr: ds.Frames, idx: np.ndarray, flip: np.ndarray | None = None) -
         # a flipped ray keeps its hit bin; only the ray order changes
         b["first_hit"] = torch.where(f.view(-1, 1), b["first_hit"].flip(-1), b["first_hit"])
         assert int(b["first_hit"].max()) <= n_r
+    if static is not None:
+        static.add_to(b, idx, flip)
     return b
+
+
+class Prefetcher:
+    """Assembles an epoch's batches on a background thread, a few steps ahead of the training loop."""
+
+    def __init__(self, make: Callable[[int], Batch], n: int, depth: int = 3):
+        self._q: queue.Queue[Any] = queue.Queue(maxsize=depth)
+        self._stop = threading.Event()
+        self._n = n
+        self._t = threading.Thread(target=self._run, args=(make,), daemon=True)
+        self._t.start()
+
+    def _run(self, make: Callable[[int], Batch]) -> None:
+        try:
+            for s in range(self._n):
+                item: Any = make(s)
+                while not self._stop.is_set():
+                    try:
+                        self._q.put(item, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if self._stop.is_set():
+                    return
+        except BaseException as e:  # handed to the training thread
+            self._q.put(e)
+
+    def get(self) -> Batch:
+        item = self._q.get()
+        if isinstance(item, BaseException):
+            raise item
+        return item
+
+    def close(self) -> None:
+        self._stop.set()
+        self._t.join()
 
 
 def task_loss(
@@ -128,7 +226,9 @@ class Objective:
             parts["range_ce"] = w.range_ce * L.range_ce(out["range_logits"], b["first_hit"], b["ray_valid"])
         if self.stage == "nav":
             x = ds.student_input(b["rgb"])
-            if self.frozen is not None and w.anchor > 0:
+            if "static_anchor" in b and w.anchor > 0:
+                parts["anchor"] = w.anchor * L.anchor(out["bev"][:, 0], b["static_anchor"])
+            elif self.frozen is not None and w.anchor > 0:
                 with torch.no_grad():
                     z_frozen = self.frozen(x)["bev"][:, 0]
                 parts["anchor"] = w.anchor * L.anchor(out["bev"][:, 0], z_frozen)
@@ -152,9 +252,12 @@ class Objective:
                 parts["tgt"] = w.tgt * L.target_transport(
                     pol[:, 2], b["pol_target"], self.grid.dr_m, self.dtheta, w.tgt_ref_range_m, obs_p
                 )
-            if w.distill > 0 and self.teacher is not None:
-                with torch.no_grad():
-                    z_t = self.teacher(ds.teacher_input(b["rgb"], b["depth"]))["polar"][:, 1]
+            if w.distill > 0 and (self.teacher is not None or "static_distill" in b):
+                if "static_distill" in b:
+                    z_t = b["static_distill"]
+                else:
+                    with torch.no_grad():
+                        z_t = self.teacher(ds.teacher_input(b["rgb"], b["depth"]))["polar"][:, 1]
                 parts["distill"] = w.distill * L.distill(out["polar"][:, 1], z_t, self.r_centres)
         total = torch.stack(list(parts.values())).sum()
         return total, {k: float(v.detach()) for k, v in parts.items()}
@@ -173,12 +276,21 @@ def predict(net: AquaBevNet, fr: ds.Frames, teacher_inputs: bool = False, bs: in
     return {k: p[:, i] for i, k in enumerate(FIELDS)}
 
 
-def quick_val(net: AquaBevNet, fr: ds.Frames | None, teacher_inputs: bool) -> dict[str, float]:
+def quick_val(net: AquaBevNet, fr: ds.Frames | None, teacher_inputs: bool) -> dict[str, Any]:
+    """The split's mean IoU per field (`val_<field>_iou`, as metrics.split_iou) and the per-frame IoUs
+    (`val_frame_iou`: field → list, NaN as None) that the ablation's bootstrap floor resamples."""
     if fr is None:
         return {}
     probs = predict(net, fr, teacher_inputs)
     labels = {k: v.numpy() for k, v in fr.labels.items()}
-    return {f"val_{k}_iou": v for k, v in metrics.split_iou(probs, labels).items()}
+    out: dict[str, Any] = {f"val_{k}_iou": v for k, v in metrics.split_iou(probs, labels).items()}
+    per = {
+        k: [metrics.field_metrics(probs[k][i], labels[k][i], labels["observability"][i])["iou"] for i in range(len(fr))]
+        for k in metrics.EVAL_FIELDS
+        if k in probs
+    }
+    out["val_frame_iou"] = {k: [None if math.isnan(v) else round(float(v), 6) for v in vs] for k, vs in per.items()}
+    return out
 
 
 def run_stage(
@@ -192,6 +304,7 @@ def run_stage(
     out: Path,
     log: Callable[[dict[str, Any]], None],
     seed: int,
+    static: Callable[[], StaticTargets] | None = None,
 ) -> AquaBevNet:
     ckpt_path = out / f"{name}.pt"
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay)
@@ -219,6 +332,7 @@ def run_stage(
         TimeRemainingColumn(),
     ]
     epoch = start_epoch
+    targets = static() if static is not None else None
     with Progress(*cols, transient=False) as bar:
         for epoch in range(start_epoch, epochs):
             if step >= max_steps:
@@ -227,21 +341,25 @@ def run_stage(
             order = rng.permutation(len(fr))
             task = bar.add_task("train", total=steps_per_epoch, epoch=epoch, loss=float("nan"))
             t0, losses = time.time(), []
-            for s in range(steps_per_epoch):
-                if step >= max_steps:
-                    break
-                idx = order[s * bs : (s + 1) * bs]
-                flip = rng.random(len(idx)) < 0.5 if cfg.train.flip else None
-                loss, parts = objective(net, make_batch(fr, idx, flip))
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(net.parameters(), 5.0)
-                opt.step()
-                sched.step()
-                step += 1
-                losses.append(float(loss.detach()))
-                log({"stage": name, "epoch": epoch, "step": step, "loss": losses[-1], **parts})
-                bar.update(task, advance=1, loss=losses[-1])
+            n_steps = min(steps_per_epoch, max_steps - step)
+            # the random draws in the order the step loop made them before the prefetch thread: same seed, same run
+            idxs = [order[s * bs : (s + 1) * bs] for s in range(n_steps)]
+            flips = [rng.random(len(i)) < 0.5 if cfg.train.flip else None for i in idxs]
+            pre = Prefetcher(lambda s, i=idxs, f=flips: make_batch(fr, i[s], f[s], targets), n_steps)
+            try:
+                for _ in range(n_steps):
+                    loss, parts = objective(net, pre.get())
+                    opt.zero_grad(set_to_none=True)
+                    loss.backward()
+                    torch.nn.utils.clip_grad_norm_(net.parameters(), 5.0)
+                    opt.step()
+                    sched.step()
+                    step += 1
+                    losses.append(float(loss.detach()))
+                    log({"stage": name, "epoch": epoch, "step": step, "loss": losses[-1], **parts})
+                    bar.update(task, advance=1, loss=losses[-1])
+            finally:
+                pre.close()
             metrics = quick_val(net, val, name == "teacher")
             log(
                 {
@@ -253,7 +371,12 @@ def run_stage(
                     **metrics,
                 }
             )
-            print(f"[{name}] epoch {epoch} loss {np.mean(losses):.4f} {json.dumps(metrics)}", flush=True)
+            shown = {k: round(v, 4) for k, v in metrics.items() if k != "val_frame_iou"}
+            print(
+                f"[{name}] epoch {epoch + 1}/{epochs} loss {np.mean(losses):.4f} {time.time() - t0:.0f} s "
+                f"{json.dumps(shown)}",
+                flush=True,
+            )
             torch.save(
                 {
                     "model": net.state_dict(),
@@ -295,7 +418,11 @@ def train(
     seed: int = 0,
     base_from: Path | None = None,
     teacher_from: Path | None = None,
+    cache: Path | None = None,
 ) -> Path:
+    """One arm. base_from: start from these weights (a base.pt, or any model.pt, e.g. the shipped
+    model's, for fine-tuning) instead of training the base stage; the nav stage then starts from them and
+    L_anchor holds the occupancy to them. cache: the folder of the memory-mapped split cache (None: none)."""
     cfg, cfg_digest = settings.load(config)
     torch.set_num_threads(max(1, cfg.train.threads))
     torch.manual_seed(seed)
@@ -305,9 +432,11 @@ def train(
     lim = cfg.train.limit_frames or None
     man = ds.load_manifest(data)
     grid = ds.grid_of(man)
-    fr = ds.load_split(data, "train", hw, lim, stride=cfg.train.frame_stride)
+    fr = ds.load_split(data, "train", hw, lim, stride=cfg.train.frame_stride, cache=cache)
     val = (
-        ds.load_split(data, "val", hw, lim, stride=max(cfg.train.frame_stride, 4)) if man["splits"].get("val") else None
+        ds.load_split(data, "val", hw, lim, stride=max(cfg.train.frame_stride, 4), cache=cache)
+        if man["splits"].get("val")
+        else None
     )
     print(f"data: {len(fr)} train frames, {len(val) if val else 0} val frames from {data}", flush=True)
     logf = (out / "metrics.jsonl").open("a")
@@ -318,6 +447,12 @@ def train(
 
     if base_from is not None:
         base = load_net(base_from)
+        if (base.cfg.input_h, base.cfg.input_w) != hw:
+            raise ds.DatasetError(
+                f"{base_from}: input {base.cfg.input_w}x{base.cfg.input_h}, the config's is {hw[1]}x{hw[0]}"
+            )
+        if grid_dict(base.grid) != grid_dict(grid):
+            raise ds.DatasetError(f"{base_from}: trained on another BEV grid than {data}'s")
     else:
         base = AquaBevNet(model_config(cfg), grid)
         base = run_stage(
@@ -347,7 +482,14 @@ def train(
         teacher.eval()
         for p in teacher.parameters():
             p.requires_grad_(False)
-    nav = copy.deepcopy(base)
+    nav = copy.deepcopy(base).train()
+    for p in nav.parameters():
+        p.requires_grad_(True)
+    w = cfg.weights
+
+    def static() -> StaticTargets:
+        return StaticTargets(fr, frozen if w.anchor > 0 else None, teacher if w.distill > 0 else None)
+
     nav = run_stage(
         "nav",
         nav,
@@ -359,6 +501,7 @@ def train(
         out,
         log,
         seed + 2,
+        static,
     )
     final = out / "model.pt"
     torch.save(
