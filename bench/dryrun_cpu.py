@@ -70,6 +70,7 @@ def main() -> None:
     ]
     p = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
     cpu: dict[str, float] = {}
+    named: dict[int, str] = {}  # pid → the module name it was first seen with
     stop = threading.Event()
 
     def sample() -> None:
@@ -77,11 +78,15 @@ def main() -> None:
             table = procs()
             launchers = {pid for pid, (pp, name, _c) in table.items() if pp == p.pid and name == "aquabev"}
             for pid, (pp, name, c) in table.items():
+                # an exited, not yet reaped child has an empty cmdline: keep the name it had (else it was counted
+                # twice, once more as an unnamed child of the launcher)
+                name = named.setdefault(pid, name) if name else named.get(pid, name)
                 if pp in launchers or pid in launchers or pid == p.pid:
                     key = "dry-run" if pid == p.pid else name if pp in launchers else "launcher (router)"
                     cpu[f"{key}#{pid}"] = c  # every one started after us: its whole CPU time, start-up included
             stop.wait(1.0)
 
+    load0 = os.getloadavg()  # the machine is shared: the CPU per simulated second is the robust number
     t0 = time.monotonic()
     ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     th = threading.Thread(target=sample, daemon=True)
@@ -106,7 +111,8 @@ def main() -> None:
     summed = sum(by_name.values())
     print(f"  {'sum of the above':<22} {100 * summed / wall:5.1f} %  {1000 * summed / sim_s:6.0f} ms")
     print(f"  {'whole command (rusage)':<22} {100 * total / wall:5.1f} %  {1000 * total / sim_s:6.0f} ms")
-    print(f"load average at the end: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    print(f"load average at the start: {' '.join(f'{v:.2f}' for v in load0)};"
+          f" at the end: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
 
 
 if __name__ == "__main__":

@@ -90,21 +90,38 @@ class Service(Node):
         self.bus.declare_alive(name)
         self._log_pub = self.bus.publisher(topics.log_topic(name))
         self.every(1.0 / topics.HEALTH_RATE_HZ, self.publish_health, wall=True)
+        # Timers on a followed clock: the loop sleeps until the clock message that makes one due wakes it
+        # (`_on_clock`), instead of polling the clock every 2 ms (500 idle wake-ups a second).
+        self._clock_wakes = False
+        self._sim_due_ns = 0  # the earliest due time of the timers on the service clock (0: unknown yet)
         if isinstance(self.clock, FollowedClock) and self.clock.source in ("sim", "replay"):
-            self.bus.subscribe("sim/clock", lambda _t, m, _r: self.clock.set_ns(m.stamp_ns))  # type: ignore[attr-defined]
+            self._clock_wakes = True
+            self.bus.subscribe("sim/clock", self._on_clock)
+
+    def _on_clock(self, _topic: str, msg: Any, _recv_ns: int) -> None:
+        """Zenoh's thread: follow sim/clock; wake the loop only when a timer on the service clock is due."""
+        self.clock.set_ns(msg.stamp_ns)  # type: ignore[attr-defined]
+        if msg.stamp_ns >= self._sim_due_ns:
+            self._wake()
 
     def _default_clock(self) -> Clock:
         return FollowedClock("sim") if getattr(self.profile, "clock", "wall") == "sim" else WallClock()
 
     # --- inputs -------------------------------------------------------------------------------
-    def subscribe(self, topic: str, handler: Callable[[Any], None], latest_only: bool = False) -> None:
-        """Call handler(msg) on the service loop for each message; latest_only keeps just the newest."""
+    def subscribe(self, topic: str, handler: Callable[[Any], None], latest_only: bool = False,
+                  accept: Callable[[Any], bool] | None = None) -> None:
+        """Call handler(msg) on the service loop for each message; latest_only keeps just the newest.
+
+        `accept(msg)`, on Zenoh's thread: a message it refuses is counted in the input rate but never queued nor
+        handed to the loop (a topic shared by many, such as sim/sync, where the handler wants few of them)."""
         if topic not in self._inputs:
             self._undeclared("subscribes to", topic, "subscribes")
         meter = self.rates.setdefault(topic, RateMeter())
 
         def on_msg(name: str, msg: Any, recv_ns: int) -> None:
             meter.tick(recv_ns)
+            if accept is not None and not accept(msg):
+                return
             if latest_only:
                 with self._latest_lock:
                     self._latest[topic] = (handler, (msg,))
@@ -213,10 +230,12 @@ class Service(Node):
     def _run_timers(self) -> float:
         """Fire due timers; returns how long (wall s) the loop may sleep."""
         sleep = 0.05
+        due: int | None = None  # the earliest next due time on the service clock
         for t in self._timers:
             now = time.time_ns() if t.wall else self.clock.now_ns()
             if not t.wall and now == 0:
-                continue  # a followed clock before its first tick
+                due = 0  # a followed clock before its first tick: its first message wakes the loop
+                continue
             if t.next_ns is None:
                 t.next_ns = now + t.period_ns
             if now >= t.next_ns:
@@ -226,8 +245,13 @@ class Service(Node):
                 self._call(t.fn)
             if t.wall or self.clock.source == "wall":
                 sleep = min(sleep, max((t.next_ns - now) / 1e9, 0.0))
-            else:
+            elif self._clock_wakes:  # sim/clock wakes the loop when the earliest is due (_on_clock)
+                due = t.next_ns if due is None else min(due, t.next_ns)
+            else:  # a clock set by hand (tests, the barrier's): poll it
                 sleep = min(sleep, 0.002)
+        self._sim_due_ns = due if due is not None else 1 << 62
+        if self._clock_wakes and self.clock.now_ns() >= self._sim_due_ns and self._sim_due_ns:
+            sleep = 0.0  # the clock passed a due time while the timers ran: go round at once
         return sleep
 
     # --- lifecycle ----------------------------------------------------------------------------

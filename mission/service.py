@@ -35,6 +35,12 @@ from vehicle.config import VehicleConfig
 SERVICE = "mission"
 SYNC_WAIT_S = 2.0  # synchronous: wall seconds a frame waits for the vehicle's pose and state of it
 
+
+def _sync_wanted(msg: SyncAck) -> bool:
+    """The sim/sync messages `MissionService.on_sync` acts on (Zenoh's thread: the others never reach the loop)."""
+    return (msg.node == "perception" and not msg.published) or (msg.node == "sonar_driver" and msg.phase == "sonar")
+
+
 # The vehicle service's queryables for each executor action. GUIDED is requested with the arm call.
 VEHICLE_ACTIONS: dict[str, tuple[str, dict[str, Any]]] = {
     "arm": ("vehicle/cmd/arm", {"mode": "GUIDED"}),
@@ -139,7 +145,8 @@ class MissionService(Service):
         self.subscribe("sim/truth", self.on_truth, latest_only=not c.sync)
         self._truths: list[SimTruth] = []
         if c.sync:
-            self.subscribe("sim/sync", self.on_sync)
+            # of every frame's ~7 sim/sync messages only these two reach the loop (on_sync ignores the rest)
+            self.subscribe("sim/sync", self.on_sync, accept=_sync_wanted)
             # the vehicle inside the barrier too ([vehicle].sync): a frame's step waits for its pose and state
             self._wait_vehicle = bool(getattr(getattr(self.profile, "vehicle", None), "sync", False))
             # the sonar inside the barrier too ([sonar].sync): the clouds the driver had published before a frame

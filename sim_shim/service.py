@@ -30,6 +30,8 @@ from sim_shim.truth import ViewLabeler, view_labels
 from sim_shim.truth_messages import depth_image, segmentation_image, truth_bev_grid, world_maps_grid
 from sim_shim.worlds import WorldIdError, parse_world_id
 
+SYNC_CLOCK_PERIOD_NS = 50_000_000  # synchronous mode: sim/clock at least every 50 ms of sim time (and each frame)
+
 CommandSource = Callable[[int, Simulator], "np.ndarray | None"]  # (sim ns, sim) → 6-axis command, or None
 
 
@@ -106,7 +108,9 @@ class SimService(Service):
                  command_source: CommandSource | None = None, start_ns: int | None = None):
         super().__init__("sim_shim", bus, clock if clock is not None else FollowedClock("manual"), config)
         self.cfg: SimConfig = getattr(self.profile, "sim", None) or SimConfig()
-        self.sim = Simulator(self.cfg, start_ns=start_ns if start_ns is not None else time.time_ns())
+        mount = getattr(self.profile, "camera", None)  # [camera]: the camera's tilt, shared with perception
+        self.sim = Simulator(self.cfg, start_ns=start_ns if start_ns is not None else time.time_ns(),
+                             camera_tilt_deg=mount.tilt_deg if mount is not None else 0.0)
         self.autopilot = None
         if command_source is None and self.cfg.autopilot == "ardusub":
             # [sim.faults]: the standalone emulator's fault model, on simulated time
@@ -148,8 +152,9 @@ class SimService(Service):
         # who answers after the frame (the sonar driver answers only before it)
         self._post_nodes = set(self.cfg.sync_nodes) - {"sonar_driver"}
         if self.cfg.sync_nodes:
-            self.subscribe("sim/sync", self.on_sync)
+            self.subscribe("sim/sync", self.on_sync, accept=lambda m: m.node != self.name)  # not our own requests
         self.schedule = Schedule()
+        self._clock_sent_ns = 0  # the newest sim/clock's stamp
         self._wall0 = 0
         self._sim0 = 0
         self.frames = 0
@@ -217,8 +222,14 @@ class SimService(Service):
         if self.autopilot is not None and self._cut_planned:
             self._watch_link_cut()
         speed = self.cfg.speed
-        self.publish("sim/clock", messages.SimClock(stamp_ns=t, wall_ns=time.time_ns(), speed=speed or 0.0))
-        if self._due("camera", self.cfg.camera_rate_hz):
+        frame = self._due("camera", self.cfg.camera_rate_hz)
+        # Synchronous, nobody reads the clock between frames (the vehicle's is the barrier's; every other follower
+        # stamps on the frame): sim/clock at every frame's tick and at least every SYNC_CLOCK_PERIOD_NS, not every
+        # tick (100 Hz into every follower and the recorder). Free-running, every tick as before.
+        if not self.cfg.sync_nodes or frame or t - self._clock_sent_ns >= SYNC_CLOCK_PERIOD_NS:
+            self._clock_sent_ns = t
+            self.publish("sim/clock", messages.SimClock(stamp_ns=t, wall_ns=time.time_ns(), speed=speed or 0.0))
+        if frame:
             if self._pre_nodes:
                 self.pre_frame(t)
             rgb, depth = self.sim.render_rgb()
