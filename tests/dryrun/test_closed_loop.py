@@ -12,14 +12,15 @@ from aquabev.navbench import markdown, run_all
 
 
 def test_truth_front_end_covers_every_cluster_of_a_small_reef_and_ends_done(tmp_path: Path) -> None:
-    # 200 s: the emulator now flies the commanded speed (it flew twice it before); every cluster at 170 s
-    row = run_case("L-2", "truth", 200.0, str(tmp_path / "run"))
+    # O-4, a small reef of 6 clusters: every cluster by ~92 s, exploration complete and home by ~140 s (L-2's 11
+    # clusters were all covered only at 170 s). 200 s is a cap: the run ends when the mission does
+    row = run_case("O-4", "truth", 200.0, str(tmp_path / "run"))
     assert row["state"] == "DONE", row
-    assert row["targets_total"] == 11 and row["targets_covered"] == 11 and row["coverage_pct"] == 100.0
+    assert row["targets_total"] == 6 and row["targets_covered"] == 6 and row["coverage_pct"] == 100.0
     assert row["collisions"] == 0 and row["explored_area_m2"] > 100
     log = (tmp_path / "run" / "mission.log").read_text()
     assert "EXPLORING → RETURNING: exploration complete" in log and "SURFACING → DONE" in log
-    assert json.loads((tmp_path / "run" / "metrics.json").read_text())["covered"] == 11
+    assert json.loads((tmp_path / "run" / "metrics.json").read_text())["covered"] == 6
 
 
 def test_the_same_run_twice_gives_the_same_trajectory_and_metrics() -> None:
@@ -33,10 +34,11 @@ def test_the_same_run_twice_gives_the_same_trajectory_and_metrics() -> None:
 
 
 def test_bench_nav_in_process_writes_the_table_and_a_failed_row(tmp_path: Path) -> None:
-    rows = run_all(["L-2"], ["truth", "no-such-front-end"], 10.0, 0.0, tmp_path, jobs=2, loop="in-process")
+    # 5 s of exploring: the row is the point, not the mission (10 s took 38 s of simulated time, 24 of it home)
+    rows = run_all(["L-2"], ["truth", "no-such-front-end"], 5.0, 0.0, tmp_path, jobs=2, loop="in-process")
     assert [r["frontend"] for r in rows] == ["truth", "no-such-front-end"]
     assert rows[0]["state"] in ("DONE", "RETURNING", "SURFACING") and rows[0]["trajectory"]
     assert rows[1]["state"] == "FAILED" and "no-such-front-end" in rows[1]["error"]
-    table = markdown(rows, "aquabev bench nav --loop in-process", 10.0)
+    table = markdown(rows, "aquabev bench nav --loop in-process", 5.0)
     assert "| L-2 | truth |" in table and "| L-2 | no-such-front-end | FAILED |" in table
     assert json.loads((tmp_path / "results.json").read_text())[1]["state"] == "FAILED"

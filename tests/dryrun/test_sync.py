@@ -17,7 +17,8 @@ SLOW = {"perception": {"inject_delay_s": 0.06},  # a perception slower than the 
 
 
 def _run(out: Path) -> tuple[dict, Counter, list[str], list[str]]:
-    res = DryRun(DryRunOptions(world="L-1", time_limit_s=15.0, out_dir=out, quiet=True, isolated=True, sync=True,
+    # 8 s of exploring: ~180 frames in all (start at 3 s, the way home, surfacing), well over the 100 the test needs
+    res = DryRun(DryRunOptions(world="L-1", time_limit_s=8.0, out_dir=out, quiet=True, isolated=True, sync=True,
                                extra=SLOW)).run()
     counts: Counter = Counter()
     cams, bevs = [], []

@@ -11,6 +11,7 @@ with a slowed driver gives the same sonar/points, nav/pose, setpoints and metric
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -37,10 +38,56 @@ def _merge(a: dict, b: dict) -> dict:
     return out
 
 
-def _run(out: Path, extra: dict | None = None, sonar: bool = False, time_limit_s: float = 10.0) -> dict:
+def _dry_run(out: Path, extra: dict | None = None, sonar: bool = False, time_limit_s: float = 10.0) -> DryRun:
     base = SONAR if sonar else LIGHT
-    res = DryRun(DryRunOptions(world="L-1", frontend="truth", time_limit_s=time_limit_s, out_dir=out, quiet=True,
-                               isolated=True, sync=True, extra=_merge(base, extra or {}))).run()
+    return DryRun(DryRunOptions(world="L-1", frontend="truth", time_limit_s=time_limit_s, out_dir=out, quiet=True,
+                                isolated=True, sync=True, extra=_merge(base, extra or {})))
+
+
+def _ports(run: DryRun) -> set[int]:
+    """The free ports the dry run picked (aquabev.dryrun.port_overrides)."""
+    p = run.prof
+    return {int(p.bus.router.rsplit(":", 1)[1]), int(p.vehicle.connection.rsplit(":", 1)[1]),  # type: ignore[attr-defined]
+            p.sonar.http_port, p.sonar.udp_port}  # type: ignore[attr-defined]
+
+
+def _run_at_once(cases: dict[str, dict]) -> dict[str, dict | BaseException]:
+    """Several synchronous dry runs at the same time, one thread each (each a stack of its own on free ports): each
+    one's simulator waits for its own nodes at every frame, so a run is the same run whatever else loads the
+    machine, which the tests below check run against run. At once, they use the core that one synchronous stack
+    leaves idle (mostly one process at a time works, the others wait on it). Each value: the run's _read(), or
+    what it raised (re-raised by _got in the test using it)."""
+    runs: dict[str, DryRun] = {}
+    taken: set[int] = set()
+    for name, kw in cases.items():
+        for _ in range(5):  # free ports picked one run after another: none may be another run's
+            run = _dry_run(**kw)
+            if not _ports(run) & taken:
+                break
+        else:
+            raise AssertionError(f"no free ports apart from the other runs' for {name}")
+        taken |= _ports(run)
+        runs[name] = run
+
+    def one(name: str) -> dict | BaseException:
+        try:
+            run = runs[name]
+            return _read(run.opts.out_dir, run.run())
+        except Exception as e:  # noqa: BLE001 - the test that uses this run raises it
+            return e
+
+    with ThreadPoolExecutor(len(runs)) as pool:
+        return dict(zip(runs, pool.map(one, runs), strict=True))
+
+
+def _got(runs: dict[str, dict | BaseException], name: str) -> dict:
+    run = runs[name]
+    if isinstance(run, BaseException):
+        raise run
+    return run
+
+
+def _read(out: Path, res: dict) -> dict:
     boot, cams, poses, truth, setpoints, clouds = 0, [], {}, {}, [], []
     for m in iter_messages(out / "recording.mcap"):
         if m.topic == "sim/sync" and not boot:
@@ -72,8 +119,16 @@ def _max_gap(a: dict, b: dict) -> float:
 
 
 @pytest.fixture(scope="module")
-def first(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    return _run(tmp_path_factory.mktemp("sync-vehicle") / "first")
+def light(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict | BaseException]:
+    """The three runs of the vehicle tests at once: the first, the same again, the one with a slowed vehicle."""
+    d = tmp_path_factory.mktemp("sync-vehicle")
+    return _run_at_once({"first": {"out": d / "first"}, "again": {"out": d / "again"},
+                         "slow": {"out": d / "slow", "extra": SLOW_VEHICLE}})
+
+
+@pytest.fixture(scope="module")
+def first(light: dict[str, dict | BaseException]) -> dict:
+    return _got(light, "first")
 
 
 def test_the_vehicle_answers_every_frame_with_the_pose_of_that_frame(first: dict) -> None:
@@ -91,15 +146,15 @@ def test_the_vehicle_answers_every_frame_with_the_pose_of_that_frame(first: dict
     assert "no pre-frame answer" not in first["log"] and "did not come" not in first["log"]
 
 
-def test_the_same_synchronous_run_twice_is_the_same_run(first: dict, tmp_path: Path) -> None:
-    again = _run(tmp_path / "again")
+def test_the_same_synchronous_run_twice_is_the_same_run(first: dict, light: dict) -> None:
+    again = _got(light, "again")
     assert again["metrics"] == first["metrics"]
     assert _max_gap(again["truth"], first["truth"]) < 0.01
     assert _max_gap(again["pose"], first["pose"]) < 0.01
 
 
-def test_a_slow_vehicle_process_changes_nothing(first: dict, tmp_path: Path) -> None:
-    slow = _run(tmp_path / "slow", SLOW_VEHICLE)
+def test_a_slow_vehicle_process_changes_nothing(first: dict, light: dict) -> None:
+    slow = _got(light, "slow")
     assert slow["metrics"] == first["metrics"]
     assert _max_gap(slow["truth"], first["truth"]) < 0.01
     assert _max_gap(slow["pose"], first["pose"]) < 0.01
@@ -109,8 +164,16 @@ def test_a_slow_vehicle_process_changes_nothing(first: dict, tmp_path: Path) -> 
 
 
 @pytest.fixture(scope="module")
-def sonar_first(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    return _run(tmp_path_factory.mktemp("sync-sonar") / "first", sonar=True, time_limit_s=6.0)
+def sonar_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict | BaseException]:
+    """The two runs of the sonar tests at once: the first, the one with a slowed driver."""
+    d = tmp_path_factory.mktemp("sync-sonar")
+    return _run_at_once({"first": {"out": d / "first", "sonar": True, "time_limit_s": 6.0},
+                         "slow": {"out": d / "slow-sonar", "extra": SLOW_SONAR, "sonar": True, "time_limit_s": 6.0}})
+
+
+@pytest.fixture(scope="module")
+def sonar_first(sonar_runs: dict[str, dict | BaseException]) -> dict:
+    return _got(sonar_runs, "first")
 
 
 def _sonar_checks(run: dict) -> None:
@@ -130,8 +193,8 @@ def test_the_sonar_driver_answers_every_frame_before_it(sonar_first: dict) -> No
     _sonar_checks(sonar_first)
 
 
-def test_a_slow_sonar_driver_changes_nothing(sonar_first: dict, tmp_path: Path) -> None:
-    slow = _run(tmp_path / "slow-sonar", SLOW_SONAR, sonar=True, time_limit_s=6.0)
+def test_a_slow_sonar_driver_changes_nothing(sonar_first: dict, sonar_runs: dict) -> None:
+    slow = _got(sonar_runs, "slow")
     _sonar_checks(slow)
     assert slow["metrics"] == sonar_first["metrics"]
     # the simulator steps on after the mission's end until the stack is stopped: compare the common part
