@@ -390,22 +390,50 @@ class VehicleService(Service):
         now = self.clock.now_ns()
         self.pose = self.ekf.state(now)
         self.publish("nav/pose", self.pose)
-        tf = pose_transforms(now, self.pose)
+        tf = pose_transforms(now, self.pose, self.profile.camera.tilt_deg)
         if tf.transforms:
             self.publish("tf", tf)
 
 
 # The camera's mounting as the simulator models it (sim_shim/vehicle_mujoco.py CAMERA_POS_FRD and the MJCF
-# camera `rov_cam`: level, looking forward), in base_link (FRD): translation in m, and the rotation optical →
-# FRD (bus/frames.py CAMERA_TO_BODY: x_b = z_c, y_b = x_c, z_b = y_c), a turn of 120° about (1, 1, 1).
-# tests/foundation/test_foxglove.py checks both against the MuJoCo camera.
+# camera `rov_cam`, looking forward and pitched down by the profile's `[camera].tilt_deg`), in base_link (FRD):
+# translation in m, and the rotation optical → FRD, bus/frames.py camera_to_body(tilt_deg) (at tilt 0
+# CAMERA_TO_BODY: x_b = z_c, y_b = x_c, z_b = y_c, a turn of 120° about (1, 1, 1)).
+# tests/foundation/test_foxglove.py checks both against the MuJoCo camera, level and tilted.
 CAMERA_MOUNT_XYZ_M = (0.235, 0.0, 0.0)
-CAMERA_MOUNT_QUAT = (0.5, 0.5, 0.5, 0.5)  # x, y, z, w
 
 
-def pose_transforms(stamp_ns: int, pose: NavState) -> Any:
+def quat_from_matrix(r: Any) -> tuple[float, float, float, float]:
+    """A rotation matrix → quaternion (x, y, z, w), w ≥ 0 (Shepperd: the largest of the four first)."""
+    m = [[float(r[i][j]) for j in range(3)] for i in range(3)]
+    tr = m[0][0] + m[1][1] + m[2][2]
+    k = max(range(4), key=lambda i: tr if i == 3 else m[i][i])
+    if k == 3:
+        w = math.sqrt(max(0.0, 1.0 + tr)) / 2
+        q = ((m[2][1] - m[1][2]) / (4 * w), (m[0][2] - m[2][0]) / (4 * w), (m[1][0] - m[0][1]) / (4 * w), w)
+    else:
+        i, j, n = k, (k + 1) % 3, (k + 2) % 3
+        v = [0.0, 0.0, 0.0]
+        v[i] = math.sqrt(max(0.0, 1.0 + m[i][i] - m[j][j] - m[n][n])) / 2
+        v[j] = (m[j][i] + m[i][j]) / (4 * v[i])
+        v[n] = (m[n][i] + m[i][n]) / (4 * v[i])
+        w = (m[n][j] - m[j][n]) / (4 * v[i])
+        q = (v[0], v[1], v[2], w)
+    return q if q[3] >= 0 else (-q[0], -q[1], -q[2], -q[3])
+
+
+def camera_mount_quat(tilt_deg: float = 0.0) -> tuple[float, float, float, float]:
+    """base_link → camera rotation (x, y, z, w) of a camera tilted `tilt_deg` down ([camera].tilt_deg)."""
+    return quat_from_matrix(frames.camera_to_body(tilt_deg))
+
+
+CAMERA_MOUNT_QUAT = camera_mount_quat(0.0)  # the level mount: (0.5, 0.5, 0.5, 0.5)
+
+
+def pose_transforms(stamp_ns: int, pose: NavState, camera_tilt_deg: float = 0.0) -> Any:
     """The transform tree of one pose period, as one foxglove.FrameTransforms: world → base_link (a valid
-    pose), base_link → camera (the fixed mount) and base_link → bev.
+    pose), base_link → camera (the fixed mount, pitched down by `camera_tilt_deg`, the profile's
+    `[camera].tilt_deg`) and base_link → bev.
 
     `bev` (bus/bev_grid.py) sits at the camera with x along the camera's heading and its plane horizontal,
     so from base_link it is the mount's translation and the rotation that undoes the vehicle's roll and
@@ -423,7 +451,7 @@ def pose_transforms(stamp_ns: int, pose: NavState) -> Any:
     q = pose.orientation
     if pose.valid and all(math.isfinite(v) for v in (*pose.position, *q)):
         add("world", "base_link", pose.position, q)
-    add("base_link", "camera", CAMERA_MOUNT_XYZ_M, CAMERA_MOUNT_QUAT)
+    add("base_link", "camera", CAMERA_MOUNT_XYZ_M, camera_mount_quat(camera_tilt_deg))
     if all(math.isfinite(v) for v in q) and sum(v * v for v in q) > 0.5:
         roll, pitch, _ = frames.euler_from_quat(q)
         x, y, z, w = frames.quat_from_euler(roll, pitch, 0.0)

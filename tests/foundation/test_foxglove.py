@@ -298,13 +298,14 @@ def _chain(tf: Any, child: str) -> tuple[np.ndarray, np.ndarray]:
     return pos, rot
 
 
-def test_camera_and_bev_frames_match_the_simulated_camera() -> None:
+@pytest.mark.parametrize("tilt_deg", [0.0, 30.0])
+def test_camera_and_bev_frames_match_the_simulated_camera(tilt_deg: float) -> None:
     from bus import frames
     from sim_shim import truth, vehicle_mujoco
     from sim_shim.mujoco_gl import mujoco
     from vehicle.service import pose_transforms
 
-    body, acts = vehicle_mujoco.vehicle_mjcf((0.0, 0.0, 1.0), 0.0)
+    body, acts = vehicle_mujoco.vehicle_mjcf((0.0, 0.0, 1.0), 0.0, camera_tilt_deg=tilt_deg)
     model = mujoco.MjModel.from_xml_string(f"<mujoco><worldbody>{body}</worldbody><actuator>{acts}</actuator></mujoco>")
     data = mujoco.MjData(model)
     veh = vehicle_mujoco.MuJoCoVehicle(model, data)
@@ -312,7 +313,8 @@ def test_camera_and_bev_frames_match_the_simulated_camera() -> None:
         veh.set_pose((3.0, -2.0, 1.5), frames.quat_from_euler(roll, pitch, yaw))
         mujoco.mj_forward(model, data)
         st = veh.state()
-        tf = pose_transforms(5, NavState(stamp_ns=5, position=st.position_ned, orientation=st.orientation))
+        pose = NavState(stamp_ns=5, position=st.position_ned, orientation=st.orientation)
+        tf = pose_transforms(5, pose, tilt_deg)
         assert [(t.parent_frame_id, t.child_frame_id) for t in tf.transforms] == [
             ("world", "base_link"), ("base_link", "camera"), ("base_link", "bev")]
         assert all(t.timestamp.ToNanoseconds() == 5 for t in tf.transforms)
@@ -320,11 +322,46 @@ def test_camera_and_bev_frames_match_the_simulated_camera() -> None:
         pos, rot = _chain(tf, "camera")
         np.testing.assert_allclose(pos, cam_pos, atol=1e-6)
         np.testing.assert_allclose(rot, cam_rot, atol=1e-6)
-        bev_pos, bev_rot = _chain(tf, "bev")  # at the camera, level, along the camera's heading
-        heading = math.atan2(cam_rot[1, 2], cam_rot[0, 2])
+        if tilt_deg:  # the level mount is not the tilted camera: the check can fail
+            _, level_rot = _chain(pose_transforms(5, pose), "camera")
+            assert np.abs(level_rot - cam_rot).max() > 0.1
+        bev_pos, bev_rot = _chain(tf, "bev")  # at the camera, level, along the vehicle's heading
+        fwd = cam_rot @ frames.camera_to_body(tilt_deg).T @ np.array([1.0, 0.0, 0.0])  # body forward, in NED
+        heading = math.atan2(fwd[1], fwd[0])  # at tilt 0 the optical axis's heading
         c, s = math.cos(heading), math.sin(heading)
         np.testing.assert_allclose(bev_pos, cam_pos, atol=1e-6)
         np.testing.assert_allclose(bev_rot, [[c, -s, 0], [s, c, 0], [0, 0, 1]], atol=1e-6)
+
+
+def _optical_axis_in_base_link(tf: Any) -> np.ndarray:
+    t = next(t for t in tf.transforms if t.child_frame_id == "camera")
+    assert t.parent_frame_id == "base_link"
+    return _rot((t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w)) @ np.array([0.0, 0.0, 1.0])
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 30.0, -10.0, 80.0])
+def test_the_published_mount_pitches_the_optical_axis_down_by_the_tilt(tilt_deg: float) -> None:
+    from bus import frames
+    from vehicle.service import CAMERA_MOUNT_QUAT, camera_mount_quat, pose_transforms
+
+    axis = _optical_axis_in_base_link(pose_transforms(1, NavState(stamp_ns=1), tilt_deg))  # FRD: z down
+    assert math.degrees(math.atan2(axis[2], axis[0])) == pytest.approx(tilt_deg, abs=1e-9)
+    assert axis[1] == pytest.approx(0.0, abs=1e-12)
+    q = camera_mount_quat(tilt_deg)
+    assert sum(v * v for v in q) == pytest.approx(1.0) and q[3] >= 0
+    np.testing.assert_allclose(_rot(q), frames.camera_to_body(tilt_deg), atol=1e-12)
+    assert pytest.approx((0.5, 0.5, 0.5, 0.5)) == CAMERA_MOUNT_QUAT
+
+
+def test_the_matrix_to_quaternion_conversion_round_trips_every_branch() -> None:
+    from vehicle.service import quat_from_matrix
+
+    rng = np.random.default_rng(3)
+    qs = [q / np.linalg.norm(q) for q in rng.normal(size=(200, 4))]
+    qs += [np.array(q, float) for q in ((1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0, 0, 1))]  # 180° turns
+    for q in qs:
+        back = np.array(quat_from_matrix(_rot(tuple(q))))
+        np.testing.assert_allclose(back, q if q[3] >= 0 else -q, atol=1e-9)
 
 
 def test_an_invalid_pose_still_has_the_camera_mount_but_no_world_link() -> None:
@@ -343,6 +380,7 @@ def test_the_vehicle_service_publishes_the_tree_on_tf(router: str) -> None:
 
     port = free_udp_port()
     prof = profile_with(vehicle_config(port))
+    prof = msgspec.structs.replace(prof, camera=msgspec.structs.replace(prof.camera, tilt_deg=30.0))  # [camera]
     emu = ArduSubEmulator([f"udpout:127.0.0.1:{port}"], config=EmulatorConfig())
     got: list[Any] = []
     with EmulatorThread(emu):
@@ -360,3 +398,5 @@ def test_the_vehicle_service_publishes_the_tree_on_tf(router: str) -> None:
     tree = next(m for m in got if len(m.transforms) == 3)
     assert {(x.parent_frame_id, x.child_frame_id) for x in tree.transforms} == {
         ("world", "base_link"), ("base_link", "camera"), ("base_link", "bev")}
+    axis = _optical_axis_in_base_link(tree)  # the profile's [camera].tilt_deg = 30: 30° below forward
+    assert math.degrees(math.atan2(axis[2], axis[0])) == pytest.approx(30.0, abs=1e-6)

@@ -1,6 +1,7 @@
 """(Re)make the regression suite's simulator recordings: the real stack under `aquabev up`, driven.
 
-`python -m tests.regression.make_recordings [--out tests/data/regression/sim_l1.mcap] [--seconds 20]`
+`python -m tests.regression.make_recordings [--out tests/data/regression/sim_l1.mcap] [--seconds 20]
+[--camera-tilt DEG]`
 
 Starts a profile derived from `config/sim.toml` (free loopback ports, the simulator with its embedded
 ArduSub and Sonar 3D-15 emulators, the vehicle and sonar services, and the recorder on the regression
@@ -8,6 +9,11 @@ topics) through the launcher, arms the vehicle over `vehicle/cmd/arm`, drives it
 (forward, then a turn), stops the stack and rewrites the recording chunked with zstd (`aquabev recover`'s
 writer) so the committed file stays small. Perception and mission do not run: their outputs are what the
 suite replays and compares.
+
+The simulator's camera is pitched down by `--camera-tilt` (default: config/sim.toml's `[camera].tilt_deg`),
+which must be the tilt the shipped model was trained at: the lockstep replay feeds these frames to it. The
+recording carries no tilt (camera/calibration has no place for it), so re-record when the tilt changes
+(/tmp/p2/switch.sh does, at the aquabev-v2 switch).
 """
 
 from __future__ import annotations
@@ -29,11 +35,13 @@ TOPICS = ["camera/image", "camera/calibration", "sonar/range_image", "sonar/poin
           "nav/pose", "sim/truth"]
 
 
-def overrides(raw_out: Path, world: str) -> dict[str, Any]:
+def overrides(raw_out: Path, world: str, camera_tilt_deg: float | None = None) -> dict[str, Any]:
     from aquabev.dryrun import port_overrides
     from aquabev.stack import merge
 
+    over: dict[str, Any] = {} if camera_tilt_deg is None else {"camera": {"tilt_deg": camera_tilt_deg}}
     return merge(port_overrides(), {
+        **over,
         "sim": {"world": world, "seed": 0, "sonar_rate_hz": 1.0},
         "processes": [
             {"name": "sim_shim", "module": "sim_shim", "restart": "never"},
@@ -73,15 +81,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"recording to write (default: {DEFAULT_OUT})")
     ap.add_argument("--seconds", type=float, default=20.0, help="driving time after arming (default: 20)")
     ap.add_argument("--world", default="L-1", help="simulator world (default: L-1)")
+    ap.add_argument("--camera-tilt", type=float, default=None, metavar="DEG",
+                    help="camera tilt down, degrees (default: the sim profile's [camera].tilt_deg)")
     args = ap.parse_args(argv)
     from aquabev import stack as profile_mod
     from bus.mcap_read import recover
+    from bus.profile import ProfileError
     from bus.session import Bus
 
     with tempfile.TemporaryDirectory(prefix="aquabev-rec-") as tmp:
         raw = Path(tmp) / "raw.mcap"
         prof_path = Path(tmp) / "regression.toml"
-        prof = profile_mod.derive("sim", overrides(raw, args.world), prof_path)
+        try:
+            prof = profile_mod.derive("sim", overrides(raw, args.world, args.camera_tilt), prof_path)
+        except ProfileError as e:  # a tilt out of range, a broken profile: one line, exit 2
+            print(f"make_recordings: {e}", file=sys.stderr)
+            return 2
         env = dict(os.environ, PYTHONPATH=str(REPO), AQUABEV_ROUTER=prof.bus.router, PYTHONUNBUFFERED="1")
         up = subprocess.Popen([sys.executable, "-m", "aquabev", "up", str(prof_path), "--logs", tmp],
                               cwd=REPO, env=env)
@@ -97,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
                 up.kill()
         args.out.parent.mkdir(parents=True, exist_ok=True)
         n, res = recover(raw, args.out)
-    print(f"wrote {n} messages to {args.out} ({args.out.stat().st_size / 1e6:.2f} MB"
+    print(f"wrote {n} messages to {args.out} ({args.out.stat().st_size / 1e6:.2f} MB, camera tilt "
+          f"{prof.camera.tilt_deg:g}°"
           f"{', truncated: ' + res.error if res.truncated else ''})")
     return 0
 

@@ -99,10 +99,11 @@ def test_perturbed_reference_fails_with_exactly_the_perturbed_fields(
     bad["mission/maps"][-1]["obstacle_cells"] += 10
     bad["mission/targets"][-1]["chain"][0]["id"] += 7
     errs = compare_streams(bad, outputs["emulated-cpu-noise-1e-4"], LOCKSTEP)
+    last_map, last_tgt = len(bad["mission/maps"]) - 1, len(bad["mission/targets"]) - 1  # a re-recording's length
     assert [e.split(":")[0] for e in errs] == [
-        "mission/maps[24].fused",
-        "mission/maps[24].obstacle_cells",
-        "mission/targets[24].chain[0].id",
+        f"mission/maps[{last_map}].fused",
+        f"mission/maps[{last_map}].obstacle_cells",
+        f"mission/targets[{last_tgt}].chain[0].id",
         "perception/bev[10].stamp",
         "perception/bev[20].structure.above_half",
         "perception/bev[30].target.blocks[4][4]",
