@@ -43,6 +43,8 @@ RECOVERY_S = 8.0  # the longest a recovery (out to a comfortable cell) lasts bef
 RECOVERY_RADIUS_M = 1.5
 RECOVERY_ALIGN_RAD = 0.3  # heading error beyond which the recovery turns on the spot first
 RECOVERY_SPEED_M_S = 0.15
+CHOKE_AHEAD_M = (0.2, 1.2)  # parked: the stretch of the way ahead it could not pass (m from the vehicle)
+CHOKE_RADIUS_M = 0.45  # … marked impassable to the grid planner this far around it
 MAX_PENDING_FRAMES = 64  # BEV frames waiting for a pose after their stamp; older ones are skipped
 
 Log = Callable[[str, str], None]  # (level, message)
@@ -193,6 +195,10 @@ class Explorer:
         # them because the map has closed every other (see trail_corridor)
         self.flown = np.zeros((self.maps.spec.nx, self.maps.spec.ny), dtype=np.uint8)
         self.home_by_trail = False
+        # Chokes: where the vehicle parked, the stretch of its way ahead, impassable to the grid planner from then
+        # on (the grid's inflation passed a gap that no arc of MDDP could; planned again, the same path came back
+        # and the vehicle parked there again: 24 times at one gap of K-2, 3 times on one way home of L-1)
+        self.chokes = np.zeros((self.maps.spec.nx, self.maps.spec.ny), dtype=bool)
         self.recovery: tuple[int, tuple[float, float]] | None = None  # (until ns, the comfortable cell)
         self.empty_decisions = 0  # decisions in a row that gave no acceptable waypoint
         self.scan_until_ns = 0  # turning on the spot until then (after an empty decision)
@@ -355,12 +361,37 @@ class Explorer:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
         return cv2.dilate(self.flown, kernel).astype(bool)
 
-    def plan_space(self) -> np.ndarray:
+    def plan_space(self, chokes: bool = True) -> np.ndarray:
         """Cells for the grid planner and the decisions: the hull radius plus `planner.path_margin_m`, as a
         costmap's inflation, so the paths MDDP is asked to follow leave it room (a path through a gap exactly
-        one hull wide is one no sampled arc can follow)."""
+        one hull wide is one no sampled arc can follow); less the chokes where the vehicle parked (unless
+        chokes=False: the fallback when they close every way)."""
         clr, _free = self.free_space()
-        return clr > self.cfg.mddp.hull_radius_m + self.cfg.planner.path_margin_m
+        free = clr > self.cfg.mddp.hull_radius_m + self.cfg.planner.path_margin_m
+        return free & ~self.chokes if chokes else free
+
+    def mark_choke(self, pose: Pose2D, goal: tuple[float, float]) -> None:
+        """Parked short of the goal: the way ahead (the grid path's, else the straight line to the goal), from
+        CHOKE_AHEAD_M[0] to [1] from the vehicle and CHOKE_RADIUS_M around, becomes a choke."""
+        sp = self.maps.spec
+        way = local_path(self.path, pose)
+        if way is None or len(way) < 2:
+            way = np.array([[pose.x, pose.y], [goal[0], goal[1]]])
+        pts = [way[0]]  # densify to a cell, then keep the stretch ahead
+        for a, b in zip(way[:-1], way[1:], strict=True):
+            n = max(1, int(math.ceil(math.hypot(*(b - a)) / sp.cell)))
+            pts += [a + (b - a) * k / n for k in range(1, n + 1)]
+        pts_a = np.array(pts)
+        d = np.hypot(pts_a[:, 0] - pose.x, pts_a[:, 1] - pose.y)
+        ahead = pts_a[(d >= CHOKE_AHEAD_M[0]) & (d <= CHOKE_AHEAD_M[1])]
+        r = max(1, int(round(CHOKE_RADIUS_M / sp.cell)))
+        mark = np.zeros(self.chokes.shape, np.uint8)
+        for x, y in ahead:
+            c = sp.cell_of(float(x), float(y))
+            if c is not None:
+                cv2.circle(mark, (int(c[1]), int(c[0])), r, 1, -1)
+        self.chokes |= mark.astype(bool)
+        self._count("chokes")
 
     def escape_point(self, clr: np.ndarray, pose: Pose2D, radius_m: float = 1.5) -> tuple[float, float] | None:
         """Where to go first when the vehicle is within MDDP's escape band of an obstacle: the cell of most
@@ -628,6 +659,9 @@ class Explorer:
             p = latest[1]
             start = self.maps.spec.cell_of(p.x, p.y)
             self.path = plan_path(free | disc(free.shape, start, 3), self.maps.spec, (p.x, p.y), self.home)
+            if self.path is None and self.chokes.any():  # the chokes closed every way home: try them again
+                free = self.plan_space(chokes=False)
+                self.path = plan_path(free | disc(free.shape, start, 3), self.maps.spec, (p.x, p.y), self.home)
             if self.path is None and not self.home_by_trail:
                 self._home_by_trail("no way home on the map")
                 self.head_home()
@@ -742,9 +776,17 @@ class Explorer:
         if (now - a[0]) / 1e9 < PARKED_S:
             return
         self.anchor = (now, pose.x, pose.y)
+        if returning and not self.home_by_trail:
+            # parked on the way home (a gap the map has narrowed since the vehicle came through it): home along
+            # the way it came, which the vehicle flew at this depth, before any detour around the chokes
+            self._count("parked")
+            self._home_by_trail("parked on the way home")
+            self.head_home()
+            return
         want = self.cfg.mddp.hull_radius_m + pc.path_margin_m + sp.cell
         cell = self.comfortable_cell(clr, pose, want)
         self._count("parked")
+        self.mark_choke(pose, goal)
         if cell is None:
             self._replan(pose, goal, returning)
             return
@@ -788,11 +830,13 @@ class Explorer:
         if returning:
             self.head_home()
             return
-        free = self.plan_space()
         start = self.maps.spec.cell_of(pose.x, pose.y)
-        path = plan_path(free | disc(free.shape, start, 3), self.maps.spec, (pose.x, pose.y), goal)
-        if path is not None:
-            self.path = path
+        for chokes in (True, False):  # around the chokes first; through them only where nothing else goes
+            free = self.plan_space(chokes)
+            path = plan_path(free | disc(free.shape, start, 3), self.maps.spec, (pose.x, pose.y), goal)
+            if path is not None:
+                self.path = path
+                return
 
     def _command(self, now: int, pose: Pose2D, depth: float | None, v: float, w: float) -> None:
         """The setpoint; vz holds the mission altitude above the seabed where one is set and reported

@@ -280,3 +280,66 @@ def test_a_way_home_the_map_has_closed_is_flown_back_along_the_vehicles_own_trai
     clr, _ = x.free_space()
     assert clr[sp.cell_of(3.0, 0.0)] > x.cfg.mddp.hull_radius_m + x.cfg.planner.path_margin_m
     assert clr[sp.cell_of(3.0, 2.0)] == 0.0  # the rest of the wall stands
+
+
+def test_a_gap_the_vehicle_parked_at_is_planned_around_and_used_again_only_when_nothing_else_goes() -> None:
+    """K-2 with aquabev-nav parked 24 times at one gap, and a way home on L-1 three times at another: the grid's
+    inflation passed a gap no arc of MDDP could, and each plan afresh sent the vehicle back to it. Parked there,
+    the stretch ahead becomes a choke: the next plan takes the other gap; with the other gap closed too, the
+    choke is used again rather than no path at all."""
+    from mission.planner import Waypoint
+
+    r = Rig()
+    r.start()
+    x = r.x
+    sp = x.maps.spec
+
+    def wall(y0: float, y1: float) -> None:
+        a, b, _ = sp.index(2.0, y0)
+        c, d, _ = sp.index(2.4, y1)
+        x.maps.structure[int(a) : int(c) + 1, int(b) : int(d) + 1] = 1.0
+
+    wall(-10.0, -0.9)  # a wall across the way at x = 2 m, with a gap at |y| < 0.9 and another at 4 < y < 6
+    wall(0.9, 4.0)
+    wall(6.0, 10.0)
+    x.maps.explored[:] = 1.0
+    goal = (4.0, 0.0)
+    x.waypoint = Waypoint(*goal, "frontier")
+    r.at = (1.2, 0.0, 0.0)
+    pose = Pose2D(1.2, 0.0, 0.0, 1.0)
+    x._replan(pose, goal, False)
+    assert x.path is not None and np.abs(x.path[:, 1]).max() < 1.0  # through the near gap
+    for _ in range(40):  # the vehicle does not move: parked after 3 s
+        r.step()
+    assert x.chokes[sp.cell_of(2.2, 0.0)] and not x.chokes[sp.cell_of(2.2, 5.0)]
+    assert not x.chokes[sp.cell_of(0.0, 0.0)]  # only the way ahead, not where the vehicle came from
+    x._replan(pose, goal, False)
+    crossing = x.path[(x.path[:, 0] > 1.9) & (x.path[:, 0] < 2.5)]
+    assert len(crossing) and crossing[:, 1].min() > 3.9  # through the far gap now
+    wall(4.0, 6.0)  # the far gap closes: through the choke again, not nowhere
+    x._replan(pose, goal, False)
+    crossing = x.path[(x.path[:, 0] > 1.9) & (x.path[:, 0] < 2.5)]
+    assert len(crossing) and np.abs(crossing[:, 1]).max() < 1.0
+
+
+def test_parked_on_the_way_home_the_vehicle_goes_home_the_way_it_came() -> None:
+    """L-1 with aquabev-nav: on the way home the vehicle parked at the gap it had come out through (the map had
+    narrowed it since) and then at the next one, and took 60–75 s for 5 m. Parked on the way home, it goes home
+    along its own trail, which it flew at this depth."""
+    r = Rig()
+    ok, reason, _ = r.x.start(MissionParams(4.0, 1.0, FENCE), r.t)
+    assert ok, reason
+    x = r.x
+    for i in range(26):  # out along y = 0 to x = 5 m
+        r.at = (0.2 * i, 0.0, 0.0)
+        r.step()
+    while x.executor.state is not State.RETURNING:
+        r.step()
+    assert not x.home_by_trail
+    for _ in range(20):  # standing still: not parked yet
+        r.step()
+    assert not x.home_by_trail
+    for _ in range(20):
+        r.step()
+    assert x.home_by_trail and x.path is not None  # parked: home along the trail
+    assert x.executor.state is State.RETURNING
