@@ -82,7 +82,9 @@ class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     physics_dt_s: float = 0.002
     speed: float = 1.0  # cap on sim time / wall time; 0 = as fast as the CPU allows
     truth_rate_hz: float = 10.0
-    clock_rate_hz: float = 100.0  # sim/clock messages per simulated second
+    # the simulator's ticks per simulated second; free-running, each sends sim/clock; synchronous, sim/clock goes
+    # out at each camera frame and at least every 50 ms of sim time (sim_shim/service.py)
+    clock_rate_hz: float = 100.0
     seed: int = 0  # sensor noise
     # "ardusub": the ArduSub emulator runs inside the simulator and flies the MuJoCo vehicle over MAVLink on
     # autopilot_mavlink (then the standalone `ardusub` process must not run); "none": nothing flies it.
