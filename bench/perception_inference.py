@@ -13,24 +13,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from perception.training.capacity import timeit  # the one timing loop (median and p90 after a warm-up)
+
 REPO = Path(__file__).resolve().parents[1]
-
-
-def timeit(fn: Callable[[], object], n: int, warm: int = 10) -> dict[str, float]:
-    for _ in range(warm):
-        fn()
-    ts = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        ts.append((time.perf_counter() - t0) * 1e3)
-    return {"median_ms": float(np.median(ts)), "p90_ms": float(np.percentile(ts, 90)), "n": n}
 
 
 def main() -> int:
