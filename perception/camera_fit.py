@@ -14,6 +14,8 @@ simulator and the camera service write it). Lens distortion is not corrected (th
 
 from __future__ import annotations
 
+import json
+import math
 from typing import Any
 
 import cv2
@@ -133,9 +135,6 @@ TILT_TOLERANCE_DEG = 2.0
 def model_tilt_deg(props: dict[str, str]) -> float:
     """The tilt a model was trained at, from its `aquabev.*` metadata: `aquabev.camera_tilt_deg`, else the
     `tilt_deg` of `aquabev.camera`, else 0 (today's models). CameraFitError on a value that is no angle."""
-    import json
-    import math
-
     raw: Any = props.get(TILT_KEY)
     if raw is None:
         try:
