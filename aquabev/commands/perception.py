@@ -7,9 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
-from typing import Any
 
 from bus.errors import CliError, UsageError
 
@@ -192,7 +190,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
             return 0
     if args.data is None:
         raise UsageError("eval: --data DIR is required")
-    from perception.training import dataset, evaluate
+    from perception.training import dataset, evaluate, metrics
 
     if args.model is None and args.ablation is None:
         raise UsageError("eval: give a MODEL or --ablation RUNS")
@@ -222,10 +220,10 @@ def cmd_eval(args: argparse.Namespace) -> int:
     r = {"model": args.model, **r}
     if args.report:
         args.report.mkdir(parents=True, exist_ok=True)
-        (args.report / "eval.json").write_text(json.dumps(_clean(r), indent=1))
+        (args.report / "eval.json").write_text(json.dumps(metrics.json_safe(r), indent=1))
         (args.report / "eval.md").write_text(evaluate.table([(args.model, r)]))
     if args.json:
-        print(json.dumps(_clean(r), indent=1))
+        print(json.dumps(metrics.json_safe(r), indent=1))
     else:
         print(evaluate.table([(args.model, r)]))
     return 0
@@ -275,13 +273,3 @@ def cmd_export(args: argparse.Namespace) -> int:
         f"{res['max_abs_diff']:.2e}"
     )
     return 0
-
-
-def _clean(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_clean(x) for x in v]
-    if isinstance(v, float) and math.isnan(v):
-        return None
-    return v

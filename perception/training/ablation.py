@@ -329,22 +329,12 @@ def markdown(s: dict[str, Any], title: str = "Objective ablation") -> str:
     return "\n".join(lines) + "\n"
 
 
-def _clean(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_clean(x) for x in v]
-    if isinstance(v, float) and math.isnan(v):
-        return None
-    return v
-
-
 def report(runs: Path, out: Path, last_k: int = 5, bootstrap_n: int = 2000) -> str:
     s = summarise(read_runs(runs), last_k, bootstrap_n)
     md = markdown(s, f"Objective ablation in `{runs}`")
     out.mkdir(parents=True, exist_ok=True)
     (out / "ablation_seeds.md").write_text(md)
-    (out / "ablation_seeds.json").write_text(json.dumps(_clean(s), indent=1))
+    (out / "ablation_seeds.json").write_text(json.dumps(M.json_safe(s), indent=1))
     return md
 
 

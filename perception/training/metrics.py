@@ -172,3 +172,14 @@ class WorldMap:
                 "mean_precision": mn["precision"],
             }
         return out
+
+
+def json_safe(v: Any) -> Any:
+    """A result for JSON: NaN (a metric with nothing to score) becomes null, in nested dicts and lists."""
+    if isinstance(v, dict):
+        return {k: json_safe(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [json_safe(x) for x in v]
+    if isinstance(v, float) and math.isnan(v):
+        return None
+    return v
