@@ -15,12 +15,16 @@ simulator takes before it steps on. Nothing wall-clock-timed then changes what t
 
 from __future__ import annotations
 
+import functools
 import math
 import queue
 import time
 from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
 
 from bus import frames
 from bus.clock import Clock, FollowedClock
@@ -404,24 +408,12 @@ CAMERA_MOUNT_XYZ_M = (0.235, 0.0, 0.0)
 
 
 def quat_from_matrix(r: Any) -> tuple[float, float, float, float]:
-    """A rotation matrix → quaternion (x, y, z, w), w ≥ 0 (Shepperd: the largest of the four first)."""
-    m = [[float(r[i][j]) for j in range(3)] for i in range(3)]
-    tr = m[0][0] + m[1][1] + m[2][2]
-    k = max(range(4), key=lambda i: tr if i == 3 else m[i][i])
-    if k == 3:
-        w = math.sqrt(max(0.0, 1.0 + tr)) / 2
-        q = ((m[2][1] - m[1][2]) / (4 * w), (m[0][2] - m[2][0]) / (4 * w), (m[1][0] - m[0][1]) / (4 * w), w)
-    else:
-        i, j, n = k, (k + 1) % 3, (k + 2) % 3
-        v = [0.0, 0.0, 0.0]
-        v[i] = math.sqrt(max(0.0, 1.0 + m[i][i] - m[j][j] - m[n][n])) / 2
-        v[j] = (m[j][i] + m[i][j]) / (4 * v[i])
-        v[n] = (m[n][i] + m[i][n]) / (4 * v[i])
-        w = (m[n][j] - m[j][n]) / (4 * v[i])
-        q = (v[0], v[1], v[2], w)
-    return q if q[3] >= 0 else (-q[0], -q[1], -q[2], -q[3])
+    """A rotation matrix → quaternion (x, y, z, w), w ≥ 0 (scipy's, as filterpy's EKF already loads it)."""
+    x, y, z, w = (float(v) for v in Rotation.from_matrix(np.asarray(r, float)).as_quat())
+    return (x, y, z, w) if w >= 0 else (-x, -y, -z, -w)
 
 
+@functools.lru_cache(maxsize=8)
 def camera_mount_quat(tilt_deg: float = 0.0) -> tuple[float, float, float, float]:
     """base_link → camera rotation (x, y, z, w) of a camera tilted `tilt_deg` down ([camera].tilt_deg)."""
     return quat_from_matrix(frames.camera_to_body(tilt_deg))
