@@ -31,6 +31,26 @@ distill = 0.5
 """
 
 
+def micro_toml(arm: str, nav_epochs: int, weights: str = "") -> str:
+    """The smallest training config (one base epoch, 4 frames) for tests that start several real runs."""
+    return f"""
+arm = "{arm}"
+[model]
+input_w = 64
+input_h = 40
+width = 8
+encoder = [8, 8]
+heads = 2
+causal_layers = 1
+[train]
+batch_size = 4
+threads = 1
+base_epochs = 1
+nav_epochs = {nav_epochs}
+limit_frames = 4
+{weights}"""
+
+
 @pytest.fixture(scope="session")
 def synth_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from perception.training import synth

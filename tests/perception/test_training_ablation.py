@@ -9,33 +9,15 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import run_cli
-
-TINY = """
-arm = "{arm}"
-[model]
-input_w = 64
-input_h = 40
-width = 8
-encoder = [8, 8]
-heads = 2
-causal_layers = 1
-[train]
-batch_size = 4
-threads = 1
-base_epochs = 1
-nav_epochs = 2
-limit_frames = 4
-[weights]
-rad = {rad}
-"""
+from tests.perception.conftest import micro_toml
 
 
 def test_driver_runs_the_arms_then_skips_finished_runs(synth_data: Path, tmp_path: Path) -> None:
     pytest.importorskip("torch")
     cfgs = tmp_path / "configs"
     cfgs.mkdir()
-    (cfgs / "base.toml").write_text(TINY.format(arm="base", rad=0.0))
-    (cfgs / "rad.toml").write_text(TINY.format(arm="rad", rad=1.0))
+    (cfgs / "base.toml").write_text(micro_toml("base", nav_epochs=2, weights="[weights]\nrad = 0.0\n"))
+    (cfgs / "rad.toml").write_text(micro_toml("rad", nav_epochs=2, weights="[weights]\nrad = 1.0\n"))
     runs = tmp_path / "runs"
     args = ["train", "--ablation", str(runs), "--data", str(synth_data), "--configs", str(cfgs)]
     args += ["--seeds", "0,1", "--arms", "base,rad", "--jobs", "2", "--cache", str(tmp_path / "cache")]

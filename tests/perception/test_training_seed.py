@@ -6,24 +6,11 @@ from pathlib import Path
 
 import pytest
 
+from tests.perception.conftest import micro_toml
+
 torch = pytest.importorskip("torch")
 
-TOML = """
-arm = "seedtest"
-[model]
-input_w = 64
-input_h = 40
-width = 8
-encoder = [8, 8]
-heads = 2
-causal_layers = 1
-[train]
-batch_size = 4
-threads = 1
-base_epochs = 1
-nav_epochs = 1
-limit_frames = 4
-"""
+TOML = micro_toml("seedtest", nav_epochs=1)
 
 
 def _weights(path: Path) -> dict[str, torch.Tensor]:
