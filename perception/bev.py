@@ -3,7 +3,8 @@
 `BevModel` opens an exported AquaBEV-Nav model (perception/training/export.py's contract) and checks it:
 the grid in its metadata must be `bus/bev_grid.py`'s, the fields and the uint8 HWC input must be there.
 `BevCore.process` decodes, fits the frame to the model's camera (perception/camera_fit.py: any frame whose
-intrinsics cover the model's field of view), infers, and returns the Grid stamped with the image's time.
+intrinsics cover the model's field of view; a camera at another tilt than the model's is rotated onto it),
+infers, and returns the Grid stamped with the image's time.
 Bad frames raise FrameError (with a `reason` the service counts); bad models raise ModelError.
 """
 
@@ -47,6 +48,7 @@ class ModelInfo:
     data_digest: str
     config_digest: str
     camera: Intrinsics | None = None  # the training camera (aquabev.camera); None: only its size is known
+    tilt_deg: float = 0.0  # the camera tilt it was trained at (aquabev.camera_tilt_deg; 0: a level camera)
 
 
 def _meta(props: dict[str, str], key: str, path: Path) -> Any:
@@ -121,6 +123,10 @@ class BevModel:
             raise ModelError(f"{self.path}: metadata aquabev.camera: {e}") from None
         if camera is not None and (camera.height, camera.width) != (inp["height"], inp["width"]):
             raise ModelError(f"{self.path}: metadata aquabev.camera {camera.describe()} is not the input size")
+        try:
+            tilt = camera_fit.model_tilt_deg(props)
+        except CameraFitError as e:
+            raise ModelError(f"{self.path}: {e}") from None
         self.info = ModelInfo(
             grid=mgrid,
             fields=list(fields),
@@ -130,6 +136,7 @@ class BevModel:
             data_digest=props.get("aquabev.data_digest", ""),
             config_digest=props.get("aquabev.config_digest", ""),
             camera=camera,
+            tilt_deg=tilt,
         )
 
     def logits(self, rgb: np.ndarray) -> dict[str, np.ndarray]:
@@ -172,14 +179,29 @@ def stamp_of(msg: Any) -> int:
 class BevCore:
     """foxglove.CompressedImage → foxglove.Grid (perception/bev), pure: time comes from the image."""
 
-    def __init__(self, model: BevModel):
+    def __init__(self, model: BevModel, camera_tilt_deg: float = 0.0):
+        """`camera_tilt_deg`: the camera's downward tilt (the profile's `[camera].tilt_deg`); at another tilt
+        than the model's, frames are rotated onto the model's camera (perception/camera_fit.py)."""
         self.model = model
+        self.camera_tilt_deg = float(camera_tilt_deg)
         self._fits: dict[Intrinsics, CameraFit] = {}
+
+    def rotated(self) -> bool:
+        """Whether the camera's tilt differs from the model's (frames are rotated, not only scaled)."""
+        return self.model.info.camera is not None and self.camera_tilt_deg != self.model.info.tilt_deg
+
+    def make_fit(self, cam: Intrinsics) -> CameraFit:
+        """The fit of `cam` at this core's tilt onto the model (CameraFitError when it cannot serve it)."""
+        model = self.model.info.camera
+        if model is None:
+            raise CameraFitError(f"{self.model.path}: the model gives no intrinsics (aquabev.camera)")
+        return CameraFit(cam, model, self.camera_tilt_deg, self.model.info.tilt_deg)
 
     def process(self, image: Any, cameras: tuple[Intrinsics, ...] = ()) -> Any:
         """`cameras`: the intrinsics that may describe the frame (camera/calibration, the profile's camera);
         the first of the frame's size is used. A frame of the model's own size that none describes is taken
-        as the model's camera (the simulator's, and every recording made with it)."""
+        as the model's camera (the simulator's, and every recording made with it); at another tilt than the
+        model's, as the simulator's camera (camera_fit.described_camera: centred principal point)."""
         fmt = (image.format or "").lower()
         if fmt not in ("jpeg", "jpg"):
             raise FrameError("wrong_format", f"image format {image.format!r}, expected jpeg")
@@ -192,6 +214,8 @@ class BevCore:
         h, w = rgb.shape[:2]
         model = self.model.info.camera
         cam = next((c for c in cameras if (c.width, c.height) == (w, h)), None)
+        if cam is None and model is not None and self.rotated() and (h, w) == self.model.info.input_hw:
+            cam = camera_fit.described_camera(model, self.camera_tilt_deg, self.model.info.tilt_deg)
         if cam is None or model is None:
             mh, mw = self.model.info.input_hw
             if (h, w) != (mh, mw) and model is not None:
@@ -201,7 +225,7 @@ class BevCore:
         fit = self._fits.get(cam)
         if fit is None:
             try:
-                fit = CameraFit(cam, model)
+                fit = self.make_fit(cam)
             except CameraFitError as e:
                 raise FrameError("narrow_fov", str(e)) from None
             if len(self._fits) >= 8:  # a calibration that keeps changing must not grow this without bound

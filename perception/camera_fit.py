@@ -8,6 +8,10 @@ resolution (a 1920×1080 frame is not aliased), then one affine resample (crop, 
 camera identical to the model's is passed through untouched, so the simulator's frames stay bit-identical.
 
 A camera narrower than the model on any side is refused: `CameraFitError` names the side and by how much.
+A camera at another tilt than the model's (the profile's `[camera].tilt_deg`, the model's
+`aquabev.camera_tilt_deg`) is served by rotating the model's rays into it (`rotation_maps`: a level-contract
+model from a tilted camera, with exactly the input `aquabev dataset rectify` trained it on); it is refused
+when more than MAX_OUTSIDE_SHARE of the model's view lies outside its frame.
 Coordinates are continuous pixels, pixel i spanning [i, i+1] (a centred principal point is W/2, as the
 simulator and the camera service write it). Lens distortion is not corrected (the model's camera has none).
 """
@@ -83,16 +87,38 @@ def check(camera: Intrinsics, model: Intrinsics) -> None:
 
 
 class CameraFit:
-    """The resampling of one camera's frames onto one model's input (checked at construction)."""
+    """The resampling of one camera's frames onto one model's input (checked at construction).
 
-    def __init__(self, camera: Intrinsics, model: Intrinsics):
-        check(camera, model)
+    `camera_tilt_deg` and `model_tilt_deg` are downward pitches (the profile's `[camera].tilt_deg`, the model's
+    `aquabev.camera_tilt_deg`). Equal, the fit is the affine one above. Different, each model pixel's ray is
+    turned about the camera's x axis by their difference into the camera and sampled there (`rotation_maps`,
+    cv2.remap, bilinear, edges repeated), after the same area pre-downscale; a fit whose model rays fall
+    outside the camera's frame for more than MAX_OUTSIDE_SHARE of the model's pixels is refused (`check_rotated`)."""
+
+    def __init__(
+        self, camera: Intrinsics, model: Intrinsics, camera_tilt_deg: float = 0.0, model_tilt_deg: float = 0.0
+    ):
         self.camera, self.model = camera, model
-        self.identity = camera == model
+        self.camera_tilt_deg, self.model_tilt_deg = float(camera_tilt_deg), float(model_tilt_deg)
+        self.rotation_deg = self.camera_tilt_deg - self.model_tilt_deg
+        self.maps: tuple[np.ndarray, np.ndarray] | None = None
+        check_fit(camera, model, self.camera_tilt_deg, self.model_tilt_deg)
+        self.identity = camera == model and not self.rotation_deg
         sx, sy = camera.fx / model.fx, camera.fy / model.fy
         k = int(min(sx, sy)) if min(sx, sy) >= 2 else 1
         self.pre_size = (max(1, round(camera.width / k)), max(1, round(camera.height / k)))
         rw, rh = self.pre_size[0] / camera.width, self.pre_size[1] / camera.height
+        if self.rotation_deg:
+            pre = (
+                camera
+                if k == 1
+                else Intrinsics(
+                    self.pre_size[0], self.pre_size[1], camera.fx * rw, camera.fy * rh, camera.cx * rw, camera.cy * rh
+                )
+            )
+            self.maps = rotation_maps(pre, model, self.rotation_deg)
+            self.warp = True
+            return
         fx, fy, cx, cy = camera.fx * rw, camera.fy * rh, camera.cx * rw, camera.cy * rh
         ax, ay = fx / model.fx, fy / model.fy
         # model pixel index j (centre j + 0.5) → its ray → pre-scaled pixel index: cx + ax (j + 0.5 - mcx) - 0.5
@@ -112,6 +138,8 @@ class CameraFit:
         img = rgb
         if self.pre_size != (self.camera.width, self.camera.height):
             img = cv2.resize(img, self.pre_size, interpolation=cv2.INTER_AREA)
+        if self.maps is not None:
+            return remap(img, self.maps)
         if not self.warp:
             return img
         return cv2.warpAffine(
@@ -123,11 +151,97 @@ class CameraFit:
         )
 
 
+# --- a camera of another tilt: the rotation ---------------------------------------------------------------
+# The network ties image columns to azimuth bins, which holds only for a level camera (docs/perception.md,
+# "aquabev-v2"); a model trained on a tilted camera's frames resampled onto a level virtual camera
+# (`level_camera`, `aquabev dataset rectify`) is served from the tilted camera by the same resample, so its
+# input is bit-identical to its training set's frames. The rays of the level camera's upper corners lie just
+# outside a tilted camera's frame (0.7 % of the pixels at 30°; their edge pixels are repeated): a fit is
+# refused only when more of the model's pixels than MAX_OUTSIDE_SHARE are not seen.
+MAX_OUTSIDE_SHARE = 0.02
+
+
+def _rays_in(camera: Intrinsics, model: Intrinsics, rotation_deg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(u, v, ahead): where each model pixel centre's ray lands in the camera, continuous pixels (pixel i spans
+    [i, i+1]), and whether it is in front of the camera. `rotation_deg`: the camera's downward tilt minus
+    the model's; the ray is turned about the x axis (x right, y down, z forward)."""
+    th = math.radians(rotation_deg)
+    u, v = np.meshgrid(np.arange(model.width) + 0.5, np.arange(model.height) + 0.5)
+    x, y = (u - model.cx) / model.fx, (v - model.cy) / model.fy  # the model camera's ray (z = 1)
+    yc, zc = y * math.cos(th) - math.sin(th), y * math.sin(th) + math.cos(th)  # in the camera
+    ahead = zc > 1e-9
+    zs = np.where(ahead, zc, 1.0)
+    return camera.cx + camera.fx * x / zs, camera.cy + camera.fy * yc / zs, ahead
+
+
+def rotation_maps(camera: Intrinsics, model: Intrinsics, rotation_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """cv2.remap's (map_u, map_v), float32 camera pixel indices, of each model pixel: the one resample of a
+    camera tilted `rotation_deg` further down than the model, shared by the runtime (CameraFit) and the
+    datasets (`aquabev dataset rectify`)."""
+    uc, vc, ahead = _rays_in(camera, model, rotation_deg)
+    mu = np.where(ahead, uc - 0.5, -1.0).astype(np.float32)
+    mv = np.where(ahead, vc - 0.5, -1.0).astype(np.float32)
+    return mu, mv
+
+
+def remap(img: np.ndarray, maps: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """The resample of `rotation_maps`: bilinear, rays outside the frame take its edge pixels."""
+    return cv2.remap(img, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+def outside_share(
+    camera: Intrinsics, model: Intrinsics, rotation_deg: float, tolerance_px: float = TOLERANCE_PX
+) -> float:
+    """The share of the model's pixels whose rays land more than `tolerance_px` outside the camera's frame."""
+    uc, vc, ahead = _rays_in(camera, model, rotation_deg)
+    t = tolerance_px
+    inside = ahead & (uc >= -t) & (uc <= camera.width + t) & (vc >= -t) & (vc <= camera.height + t)
+    return float(1.0 - inside.mean())
+
+
+def check_rotated(camera: Intrinsics, model: Intrinsics, camera_tilt_deg: float, model_tilt_deg: float) -> None:
+    """CameraFitError (one line) when the camera, tilted `camera_tilt_deg`, does not see enough of the model's
+    rays (trained at `model_tilt_deg`): more than MAX_OUTSIDE_SHARE of them outside its frame."""
+    share = outside_share(camera, model, camera_tilt_deg - model_tilt_deg)
+    if share > MAX_OUTSIDE_SHARE:
+        raise CameraFitError(
+            f"camera {camera.describe()} at tilt {camera_tilt_deg:g}° ([camera].tilt_deg) does not see "
+            f"{share * 100:.1f} % of the view of the model trained at {model_tilt_deg:g}° ({model.describe()}; "
+            f"at most {MAX_OUTSIDE_SHARE * 100:g} %): set [camera].tilt_deg to {model_tilt_deg:g}, give a wider "
+            f"camera, or serve a model trained for this camera (a level-contract one: `aquabev dataset rectify`)"
+        )
+
+
+def check_fit(camera: Intrinsics, model: Intrinsics, camera_tilt_deg: float = 0.0, model_tilt_deg: float = 0.0) -> None:
+    """CameraFit's verdict without its tables: `check` at equal tilts, `check_rotated` at different ones."""
+    if camera_tilt_deg != model_tilt_deg:
+        check_rotated(camera, model, camera_tilt_deg, model_tilt_deg)
+    else:
+        check(camera, model)
+
+
+def level_camera(camera: Intrinsics, tilt_deg: float) -> Intrinsics:
+    """The level virtual camera of a camera pitched `tilt_deg` down: its size and focal length, its principal
+    point raised by fy·tan(tilt), so every image column is a vertical plane (the aquabev-v2-level sets)."""
+    cy = camera.cy - camera.fy * math.tan(math.radians(tilt_deg))
+    return Intrinsics(camera.width, camera.height, camera.fx, camera.fy, camera.cx, cy)
+
+
+def described_camera(model: Intrinsics, camera_tilt_deg: float, model_tilt_deg: float) -> Intrinsics:
+    """The camera a frame of the model's size is taken as when no intrinsics describe it: the model's own at
+    its tilt; at another tilt the simulator's (the model's size and focal length, principal point centred)."""
+    if camera_tilt_deg == model_tilt_deg:
+        return model
+    return Intrinsics(model.width, model.height, model.fx, model.fy, model.width / 2, model.height / 2)
+
+
 # --- the camera's tilt: part of the model's contract --------------------------------------------------------
 # A model is trained at one downward camera tilt (`aquabev.camera_tilt_deg` in its metadata, written by
 # perception/training/export.py from the dataset's manifest; a model without it was trained level: 0). The
 # BEV is about the seabed, so a model sees another image of the same cells at another tilt: a camera whose
-# tilt (the profile's `[camera].tilt_deg`) differs from the model's by more than TILT_TOLERANCE_DEG is refused.
+# tilt (the profile's `[camera].tilt_deg`) differs from the model's is served through the rotation above
+# (CameraFit), refused when it does not see the model's view. `check_tilt` stays for what cannot be rotated
+# (the depth net, which reads raw tilted frames; a recording's tilt against its model's).
 TILT_KEY = "aquabev.camera_tilt_deg"
 TILT_TOLERANCE_DEG = 2.0
 

@@ -13,8 +13,10 @@ attitude on `nav/pose`.
 The model front ends take a frame of any size whose intrinsics cover the model's field of view
 (perception/camera_fit.py): the intrinsics are the latest `camera/calibration` of the frame's size, else the
 profile's `[perception.camera]`; a narrower camera is refused (`skipped_narrow_fov`, logged as an error).
-The camera's tilt is the profile's `[camera].tilt_deg`: the depth front ends unproject with it, and a model
-trained at another tilt (`aquabev.camera_tilt_deg`, perception/camera_fit.py) is not loaded (state `error`).
+The camera's tilt is the profile's `[camera].tilt_deg`: the depth front ends unproject with it, and the model
+front ends rotate frames onto a model trained at another tilt (`aquabev.camera_tilt_deg`; a level-contract
+model from a tilted camera, perception/camera_fit.py); a model whose view `[perception.camera]` at that tilt
+does not cover is not loaded (state `error`).
 """
 
 from __future__ import annotations
@@ -142,13 +144,14 @@ class PerceptionService(Service):
         except ModelError as e:
             self._model_error(str(e))
             return
-        try:  # the tilt the model was trained at against the camera's
-            props = dict(model.session.get_modelmeta().custom_metadata_map)
-            camera_fit.check_tilt(self.tilt_deg, camera_fit.model_tilt_deg(props), f"model {self.model_path}")
-        except CameraFitError as e:
-            self._model_error(str(e))
-            return
-        self.core = BevCore(model)
+        core = BevCore(model, camera_tilt_deg=self.tilt_deg)
+        if self.tilt_deg != model.info.tilt_deg:  # the camera's view, rotated, must cover the model's
+            try:
+                self._check_rotated(core)
+            except CameraFitError as e:
+                self._model_error(f"model {self.model_path}: {e}")
+                return
+        self.core = core
         self.state = "ok"
         info = model.info
         self.log(
@@ -156,6 +159,19 @@ class PerceptionService(Service):
             f"model {self.model_path} loaded: arm {info.arm!r}, input {info.input_hw[1]}x"
             f"{info.input_hw[0]}, {self.cfg.threads} threads",
         )
+
+    def _check_rotated(self, core: BevCore) -> None:
+        """CameraFitError unless `[perception.camera]` (an invalid one: the simulator's camera) at the camera's
+        tilt covers the view of a model trained at another tilt, once rotated onto it (the config check's verdict)."""
+        model = core.model.info
+        if model.camera is None:
+            raise CameraFitError(f"camera tilt {self.tilt_deg:g}° differs from the {model.tilt_deg:g}° the model was "
+                                 f"trained at, and it gives no intrinsics (aquabev.camera) to rotate its frames onto")
+        try:
+            cam = camera_fit.from_camera_config(self.cfg.camera)
+        except CameraFitError:  # logged as ignored in __init__
+            cam = camera_fit.described_camera(model.camera, self.tilt_deg, model.tilt_deg)
+        core.make_fit(cam)
 
     def _model_error(self, err: str) -> None:
         if self.state != "error" or err != self.last_error:

@@ -5,17 +5,21 @@
 #
 # RUNS    the training run of one seed (RUNS/ARM/model.{onnx,pt}, RUNS/base/model.{onnx,pt}); read only
 # ARM     the arm that ships as aquabev_nav (tgt today: perception/models/MODEL_CARD.md)
-# TILT    the camera tilt the models were trained at (default 30); checked against the models' metadata
+# TILT    the camera's tilt (default 30): the simulator's camera at TILT must serve nav and base (CameraFit:
+#         models trained at TILT, or level-contract models, tilt 0 + the virtual camera, rotated onto)
 # DEPTH   the depth net's run (default RUNS/depth, else RUNS/../depth: depth.onnx or model.pt)
 # DATA    the data set the models were trained on (default /work/data/aquabev-v2): its test frame
 #         E-2/000154 replaces tests/data/perception/E-2_000154.{jpg,_labels.npz} when the set's camera tilt
-#         is TILT (the perception tests' reference frame must be a frame of the model's camera)
+#         is TILT (the perception tests' reference frame must be a frame of the camera); a rectified set
+#         (e.g. /work/data/aquabev-v2-level) counts at its rectified_from_tilt_deg, and the raw frame of its
+#         source set (DATA without -level) is copied, checked to rectify into DATA's bit for bit
 # REPO    the working tree (default /work/main); PY its python (default REPO/.venv/bin/python)
 # FROM    first step to run (default 1): rerun from a step after fixing what stopped it
 #
 # Steps (each timed, stopping at the first failure): 1 check the models, 2 copy them, 3 set the tilt in
-# config/sim.toml and config/pool.toml, 4 the perception test frame, 5 its reference grid, 6 re-record
-# tests/data/regression/sim_l1.mcap, 7 regenerate the lockstep refs, 8.. the affected tests.
+# config/sim.toml, config/pool.toml and config/replay.toml (the recordings' camera), 4 the perception test
+# frame, 5 its reference grid, 6 re-record tests/data/regression/sim_l1.mcap, 7 regenerate the lockstep refs,
+# 8.. the affected tests.
 # Nothing is written under RUNS, DEPTH or DATA (exports go to a temporary folder). Nothing is committed.
 set -euo pipefail
 
@@ -73,19 +77,31 @@ BASE_ONNX="$(onnx_of "$RUNS/base" model.onnx)"
 DEPTH_ONNX="$(onnx_of "$DEPTH" depth.onnx)"
 echo "switch: nav $NAV_ONNX, base $BASE_ONNX, depth $DEPTH_ONNX, tilt $TILT, log $LOG" | tee -a "$LOG"
 
-check_models() {
-  "$PY" - "$NAV_ONNX" "$BASE_ONNX" "$ARM" "$TILT" <<'EOF'
+check_models() {  # nav and base: the simulator's camera at TILT must serve them (perception/camera_fit.py)
+  "$PY" - "$NAV_ONNX" "$BASE_ONNX" "$ARM" "$TILT" "$DEPTH_ONNX" <<'EOF'
 import sys
 import onnx
+from aquabev import stack
 from perception import camera_fit
 from perception.bev import BevModel
-nav, base, arm, tilt = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4])
+from perception.camera_fit import CameraFit, Intrinsics
+nav, base, arm, tilt, depth = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4]), sys.argv[5]
+sim = stack.load("sim").sim
+fx, fy, cx, cy = sim.intrinsics()
+cam = Intrinsics(sim.camera_width, sim.camera_height, fx, fy, cx, cy)
 for path, want in ((nav, arm), (base, "base")):
-    got = BevModel(path, threads=1).info.arm
-    assert got == want, f"{path}: arm {got!r}, expected {want!r}"
-    t = camera_fit.model_tilt_deg({p.key: p.value for p in onnx.load(path).metadata_props})
-    camera_fit.check_tilt(tilt, t, f"model {path}")
-    print(f"{path}: arm {got}, trained at {t:g}°")
+    info = BevModel(path, threads=1).info
+    assert info.arm == want, f"{path}: arm {info.arm!r}, expected {want!r}"
+    assert info.camera is not None, f"{path}: no aquabev.camera (intrinsics) in its metadata"
+    CameraFit(cam, info.camera, tilt, info.tilt_deg)  # a level-contract model (tilt 0, virtual camera) passes
+    how = "as trained" if info.tilt_deg == tilt else f"rotated onto its {info.camera.describe()}"
+    print(f"{path}: arm {info.arm}, trained at {info.tilt_deg:g}°, served from tilt {tilt:g}° {how}")
+props = {p.key: p.value for p in onnx.load(depth).metadata_props}
+if camera_fit.TILT_KEY in props:  # the depth net reads raw frames: its tilt must be the camera's
+    camera_fit.check_tilt(tilt, camera_fit.model_tilt_deg(props), f"depth net {depth}")
+    print(f"{depth}: trained at {camera_fit.model_tilt_deg(props):g}°")
+else:
+    print(f"{depth}: no {camera_fit.TILT_KEY} in its metadata (not checked; it must be trained on DATA's raw frames)")
 EOF
 }
 
@@ -98,12 +114,18 @@ copy_models() {
   sha256sum "$m"/aquabev_nav.onnx "$m"/aquabev_nav.pt "$m"/aquabev_base.onnx "$m"/depth_net.onnx
 }
 
-set_tilt() {  # the one `tilt_deg =` line of the [camera] table in each profile
-  "$PY" - "$TILT" config/sim.toml config/pool.toml <<'EOF'
+set_tilt() {  # the one `tilt_deg =` line of the [camera] table in each profile (replay: added if absent)
+  "$PY" - "$TILT" config/sim.toml config/pool.toml config/replay.toml <<'EOF'
 import re, sys, tomllib
 tilt = float(sys.argv[1])
 for name in sys.argv[2:]:
     text = open(name).read()
+    if name.endswith("replay.toml") and "camera" not in tomllib.loads(text):  # before the first table
+        first = re.search(r"(?m)^\[", text)
+        at = first.start() if first else len(text)
+        text = text[:at] + ("# The camera tilt of the recordings replayed (the simulator's): the model front ends rotate\n"
+                            "# its frames onto the model's camera by it (scripts/switch_camera_tilt.sh).\n"
+                            "[camera]\ntilt_deg = 0.0\n\n") + text[at:]
     m = re.search(r"(?ms)^\[camera\]\n(?:[^\[\n][^\n]*\n|\n)*?(tilt_deg = [^\n#]*)", text)
     assert m, f"{name}: no tilt_deg line in [camera]"
     value = m.group(1).rstrip()  # keep whatever comment followed the value
@@ -114,19 +136,47 @@ for name in sys.argv[2:]:
 EOF
   "$PY" -m aquabev config check sim >/dev/null
   "$PY" -m aquabev config check pool >/dev/null
+  "$PY" -m aquabev config check replay >/dev/null
 }
 
 test_frame() {  # the perception tests' frame, from the data set the models were trained on, if at TILT
-  local set_tilt
-  set_tilt="$("$PY" -c 'import json,sys; print(json.load(open(sys.argv[1]))["camera"].get("tilt_deg", 0.0))' \
-    "$DATA/manifest.json")"
-  if ! "$PY" -c 'import sys; sys.exit(abs(float(sys.argv[1]) - float(sys.argv[2])) > 2)' "$set_tilt" "$TILT"; then
-    echo "$DATA is at tilt $set_tilt, not $TILT: tests/data/perception/E-2_000154 kept"
-    return 0
-  fi
-  cp "$DATA/E-2/000154.jpg" tests/data/perception/E-2_000154.jpg
-  cp "$DATA/E-2/000154_labels.npz" tests/data/perception/E-2_000154_labels.npz
-  echo "tests/data/perception/E-2_000154.{jpg,_labels.npz} from $DATA (tilt $set_tilt)"
+  # A rectified set (`aquabev dataset rectify`: tilt_deg 0, rectified_from_tilt_deg) counts at the tilt it was
+  # rectified from; the frame copied is then the raw camera frame of its source set (DATA without -level),
+  # checked to rectify into DATA's frame bit for bit (the service rotates it into exactly that input).
+  local out verb from labels
+  out="$("$PY" - "$DATA" "$TILT" <<'EOF'
+import json, sys
+from pathlib import Path
+import cv2
+from perception import camera_fit
+from perception.camera_fit import CameraFit
+data, tilt = Path(sys.argv[1]), float(sys.argv[2])
+cam = json.loads((data / "manifest.json").read_text())["camera"]
+src = cam.get("rectified_from_tilt_deg")
+set_tilt = float(cam.get("tilt_deg", 0.0) if src is None else src)
+if abs(set_tilt - tilt) > 2:
+    print(f"KEEP - - {data} is at tilt {set_tilt:g}, not {tilt:g}: tests/data/perception/E-2_000154 kept")
+    sys.exit(0)
+if src is None:
+    print(f"COPY {data} {data} tilt {set_tilt:g}")
+    sys.exit(0)
+raw = Path(str(data).removesuffix("-level"))
+if raw == data or not (raw / "manifest.json").is_file():
+    sys.exit(f"{data} is rectified from tilt {src:g}; its raw set {raw} (the camera's frames) is not there")
+rcam = camera_fit.from_mapping(json.loads((raw / "manifest.json").read_text())["camera"])
+fit = CameraFit(rcam, camera_fit.from_mapping(cam), float(src), 0.0)
+ok, buf = cv2.imencode(".jpg", fit.apply(cv2.imread(str(raw / "E-2/000154.jpg"))), [cv2.IMWRITE_JPEG_QUALITY, 95])
+if not ok or buf.tobytes() != (data / "E-2/000154.jpg").read_bytes():
+    sys.exit(f"{raw}/E-2/000154.jpg does not rectify into {data}/E-2/000154.jpg: not its source set")
+print(f"COPY {raw} {data} tilt {src:g}, rectified into {data} bit for bit")
+EOF
+)" || return 1
+  echo "$out"
+  read -r verb from labels _ <<<"$out"
+  [[ "$verb" == COPY ]] || return 0
+  cp "$from/E-2/000154.jpg" tests/data/perception/E-2_000154.jpg
+  cp "$labels/E-2/000154_labels.npz" tests/data/perception/E-2_000154_labels.npz
+  echo "tests/data/perception/E-2_000154.{jpg,_labels.npz} from $from, $labels"
 }
 
 PT=("${NICE[@]}" "$PY" -m pytest -x -q -p no:cacheprovider)

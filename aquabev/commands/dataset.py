@@ -1,10 +1,14 @@
 """`aquabev dataset from-recording REC.mcap --out DIR`: a training dataset labelled by the recorded sonar
-(perception/sonar_labels.py)."""
+(perception/sonar_labels.py). `aquabev dataset rectify SRC DST`: a tilted camera's dataset resampled onto the
+level virtual camera (perception/camera_fit.py, the model's contract: docs/perception.md "aquabev-v2")."""
 
 from __future__ import annotations
 
 import argparse
+import json
+import shutil
 from pathlib import Path
+from typing import Any
 
 from bus.errors import UsageError
 
@@ -36,6 +40,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the last part of the recording that forms the val split (default 0.2)",
     )
     r.set_defaults(func=cmd_from_recording)
+    q = s.add_parser(
+        "rectify",
+        help="resample a tilted camera's dataset onto the level virtual camera (the level-camera contract)",
+        description="Every frame's image resampled onto a level virtual camera of the same size and focal "
+        "length, its principal point raised by f·tan(tilt) (perception/camera_fit.py: the very resample the "
+        "perception service applies to a tilted camera's frames for a level-contract model). Labels, depth and "
+        "segmentation are copied unchanged; the manifest's camera becomes the virtual one (tilt_deg 0, "
+        "rectified_from_tilt_deg).",
+    )
+    q.add_argument("src", type=Path, help="a dataset folder (docs/interfaces.md) of a tilted camera")
+    q.add_argument("dst", type=Path, help="the new dataset folder (must not exist)")
+    q.add_argument("--quiet", action="store_true", help="no progress bar")
+    q.set_defaults(func=cmd_rectify)
 
 
 def cmd_from_recording(args: argparse.Namespace) -> int:
@@ -47,3 +64,70 @@ def cmd_from_recording(args: argparse.Namespace) -> int:
         raise UsageError(str(e)) from None
     print(f"{len(man['frames'])} frames labelled from the sonar in {args.out}")
     return 0
+
+
+def cmd_rectify(args: argparse.Namespace) -> int:
+    m = rectify(args.src, args.dst, progress=not args.quiet)
+    print(f"{len(m['frames'])} frames -> {args.dst} (virtual cy {m['camera']['cy']:.2f} px, level)")
+    return 0
+
+
+def rectify(src: Path, dst: Path, progress: bool = True) -> dict[str, Any]:
+    """SRC's frames onto the level virtual camera, written under DST (created); the new manifest. UsageError
+    (one line) on a dataset that cannot be rectified; a DST left half-written is removed."""
+    import cv2
+    from rich.progress import Progress
+
+    from perception import camera_fit
+    from perception.camera_fit import CameraFit, CameraFitError
+
+    try:
+        m = json.loads((src / "manifest.json").read_text())
+        cam = m["camera"]
+        tilt = float(cam.get("tilt_deg", 0.0))
+        real = camera_fit.from_mapping(cam)
+        if real is None:
+            raise KeyError("fx, fy, cx, cy")
+        frames = list(m["frames"])
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, CameraFitError) as e:
+        raise UsageError(f"{src / 'manifest.json'}: cannot read the camera and frames: {e}") from None
+    if tilt == 0.0:
+        raise UsageError(f"{src}: the camera is level already (tilt_deg 0)")
+    if dst.exists():
+        raise UsageError(f"{dst}: exists; give a new folder")
+    virtual = camera_fit.level_camera(real, tilt)
+    try:
+        fit = CameraFit(real, virtual, tilt, 0.0)
+    except CameraFitError as e:
+        raise UsageError(f"{src}: {e}") from None
+    share = camera_fit.outside_share(real, virtual, tilt, 0.0)
+    print(f"virtual cy {virtual.cy:.2f} px; virtual pixels outside the real frame: {share * 100:.2f} %")
+    dst.mkdir(parents=True)
+    try:
+        with Progress(disable=not progress, transient=False) as bar:
+            task = bar.add_task("frames", total=len(frames))
+            for fr in frames:
+                out = dst / fr["rgb"]
+                out.parent.mkdir(parents=True, exist_ok=True)
+                img = cv2.imread(str(src / fr["rgb"]))
+                if img is None:
+                    raise UsageError(f"{src / fr['rgb']}: not a readable image")
+                if (img.shape[1], img.shape[0]) != (real.width, real.height):
+                    raise UsageError(
+                        f"{src / fr['rgb']}: {img.shape[1]}x{img.shape[0]}, the manifest's camera "
+                        f"is {real.width}x{real.height}"
+                    )
+                cv2.imwrite(str(out), fit.apply(img), [cv2.IMWRITE_JPEG_QUALITY, 95])
+                for k in ("depth", "seg", "labels"):
+                    if k in fr:
+                        (dst / fr[k]).parent.mkdir(parents=True, exist_ok=True)
+                        shutil.copy2(src / fr[k], dst / fr[k])
+                bar.advance(task)
+    except (UsageError, OSError, KeyError, TypeError) as e:
+        shutil.rmtree(dst, ignore_errors=True)
+        if isinstance(e, UsageError):
+            raise
+        raise UsageError(f"{src}: frame not copied: {e}") from None
+    m["camera"] = {**cam, "cy": virtual.cy, "tilt_deg": 0.0, "rectified_from_tilt_deg": cam["tilt_deg"]}
+    (dst / "manifest.json").write_text(json.dumps(m))
+    return m

@@ -358,9 +358,13 @@ def run_tlog_inspect(data: bytes) -> bool:
 # --- perception -------------------------------------------------------------------------------------
 @cache
 def _bev_core() -> Any:
+    import tomllib
+
     from perception.bev import BevCore, BevModel
 
-    return BevCore(BevModel(MODEL, threads=1))
+    # at the simulator's camera tilt, as perception serves the model (rotated onto a level-contract model's camera)
+    tilt = tomllib.loads((REPO / "config" / "sim.toml").read_text()).get("camera", {}).get("tilt_deg", 0.0)
+    return BevCore(BevModel(MODEL, threads=1), camera_tilt_deg=float(tilt))
 
 
 @cache
@@ -384,9 +388,10 @@ def run_jpeg_bev(data: bytes) -> bool:
     from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 
     from perception.bev import FrameError
+    from perception.camera_fit import described_camera
 
     core = _bev_core()
-    cam = core.model.info.camera
+    cam = described_camera(core.model.info.camera, core.camera_tilt_deg, core.model.info.tilt_deg)  # the sim's
     try:
         grid = core.process(CompressedImage(format="jpeg", data=data), (cam,))
     except FrameError as e:

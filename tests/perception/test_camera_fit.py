@@ -30,11 +30,15 @@ from tests.perception.test_service import FRAME, REFERENCE, SHIPPED, Listener, s
 from tests.pool.test_preflight import CFG, good
 
 POOL = tomllib.loads(profile_mod.resolve("pool").read_text())
+SIM_TILT = float(profile_mod.load("sim").camera.tilt_deg)  # the camera's tilt the shipped model is served at
+_SIM = profile_mod.load("sim").sim
+SIM_CAM = Intrinsics(_SIM.camera_width, _SIM.camera_height, *_SIM.intrinsics())  # the simulator's camera
+NARROW = ("narrower than the model's", "does not see")  # the plain fit's refusal, the rotated fit's
 
 
 @pytest.fixture(scope="module")
 def core() -> BevCore:
-    return BevCore(BevModel(SHIPPED, threads=2))
+    return BevCore(BevModel(SHIPPED, threads=2), camera_tilt_deg=SIM_TILT)
 
 
 def model_cam(core: BevCore) -> Intrinsics:
@@ -81,8 +85,8 @@ def test_blueos_full_hd_frames_give_the_reference_bev(core: BevCore) -> None:
     assert_like_reference(bev_grid.from_foxglove(core.process(jpeg(big), (hd,))))
 
 
-def test_a_wider_camera_is_cropped_by_its_intrinsics(core: BevCore) -> None:
-    m = model_cam(core)
+def test_a_wider_camera_is_cropped_by_its_intrinsics() -> None:
+    m = SIM_CAM
     img = scene()
     # the model's view in the middle of a wider frame (same focal length, 80 px more each side, noise around)
     wide = np.random.default_rng(0).integers(0, 256, (220, 480, 3), dtype=np.uint8)
@@ -100,7 +104,8 @@ def test_the_simulator_camera_is_passed_through_bit_identical(core: BevCore) -> 
     sim = profile_mod.load("sim").sim
     fx, fy, cx, cy = sim.intrinsics()
     cam = Intrinsics(sim.camera_width, sim.camera_height, fx, fy, cx, cy)
-    assert cam == model_cam(core)
+    if not core.rotated():  # a level-contract model (aquabev-v2-level) is the simulator's camera rotated
+        assert cam == model_cam(core)
     msg = jpeg(scene())
     assert core.process(msg, (cam,)).data == core.process(msg).data
     img = scene()
@@ -108,13 +113,13 @@ def test_the_simulator_camera_is_passed_through_bit_identical(core: BevCore) -> 
 
 
 def test_a_narrow_camera_is_refused_naming_the_side(core: BevCore) -> None:
-    m = model_cam(core)
+    m = SIM_CAM
     narrow = Intrinsics(640, 360, 600.0, 600.0, 320.0, 180.0)  # 56° across: the model needs 80°
     with pytest.raises(CameraFitError, match=r"narrower than the model's 80\.0°.*short by left"):
         CameraFit(narrow, m)
     with pytest.raises(FrameError) as e:
         core.process(jpeg(np.zeros((360, 640, 3), np.uint8)), (narrow,))
-    assert e.value.reason == "narrow_fov" and "narrower" in str(e.value)
+    assert e.value.reason == "narrow_fov" and any(n in str(e.value) for n in NARROW)
     # a principal point far off centre leaves the model's right edge unseen
     with pytest.raises(CameraFitError, match="right"):
         CameraFit(Intrinsics(640, 360, 381.4, 381.4, 400.0, 180.0), m)
@@ -134,7 +139,7 @@ def test_config_check_refuses_a_narrow_camera_naming_the_key(tmp_path: Path) -> 
     narrow = profile_mod.merge(POOL, {"perception": {"camera": {"fx": 600.0, "fy": 600.0}}})
     r = run_cli("config", "check", str(_profile(tmp_path, narrow)))
     assert r.returncode == 2, r.stderr
-    assert "key perception.camera:" in r.stderr and "narrower than the model's" in r.stderr
+    assert "key perception.camera:" in r.stderr and any(n in r.stderr for n in NARROW)
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
     sim = tomllib.loads(profile_mod.resolve("sim").read_text())
     r = run_cli("config", "check", str(_profile(tmp_path, profile_mod.merge(sim, {"sim": {"camera_fx": 300.0}}))))
@@ -196,4 +201,4 @@ def test_the_service_serves_the_pool_camera(router: str, bus_client: Any, tmp_pa
     finally:
         out = stop_process(proc, signal.SIGTERM, 20)[1]
     assert "Traceback" not in out, out
-    assert "narrower than the model's" in out
+    assert any(n in out for n in NARROW), out

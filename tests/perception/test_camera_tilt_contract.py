@@ -1,7 +1,9 @@
 """The camera's tilt is part of the model's contract (docs/mission.md "Camera tilt: the contract"): a model
-records the tilt it was trained at (`aquabev.camera_tilt_deg`; none: 0, today's models); a camera whose
-`[camera].tilt_deg` differs by more than the tolerance is refused with one line by `aquabev config check`
-(exit 2, naming the key), the pool preflight's camera check, and the perception service (model not loaded)."""
+records the tilt it was trained at (`aquabev.camera_tilt_deg`; none: 0, today's models); a camera at another
+`[camera].tilt_deg` is rotated onto the model's camera (perception/camera_fit.py), and refused with one line when
+its rotated view does not cover the model's (the shipped v1 model's upper rows look above where a camera 30°
+down sees) by `aquabev config check` (exit 2, naming the key), the pool preflight's camera check, and the
+perception service (model not loaded). Level-contract models: tests/perception/test_camera_fit_tilt.py."""
 
 from __future__ import annotations
 
@@ -26,24 +28,28 @@ from tests.perception.test_service import SHIPPED, Listener
 SIM = tomllib.loads(profile_mod.resolve("sim").read_text())
 
 
-def _shipped_tilt() -> float:
-    import onnx
-
-    return camera_fit.model_tilt_deg({p.key: p.value for p in onnx.load(str(SHIPPED)).metadata_props})
-
-
-SHIPPED_TILT = _shipped_tilt()  # 0 while the shipped models are level, 30 after the aquabev-v2 switch
-OTHER_TILT = 0.0 if SHIPPED_TILT else 30.0  # a camera the shipped model must refuse
+# Models of known geometry, whatever ships (the v1 models, or level-contract ones after the aquabev-v2 switch):
+# the shipped weights with the simulator's camera (320x180, centred, as aquabev-v1 and aquabev-v2 were rendered)
+# and a trained-at tilt. Level-contract models: tests/perception/test_camera_fit_tilt.py.
+LEVEL, TILTED = 0.0, 30.0
 
 
 def tilted_model(tmp_path: Path, tilt: float) -> Path:
-    """The shipped model with `aquabev.camera_tilt_deg` set to `tilt` (its weights unchanged)."""
+    """The shipped model's weights with `aquabev.camera` the simulator's camera and `aquabev.camera_tilt_deg`
+    `tilt`: a model trained on that camera's raw frames at that tilt."""
+    import json
+
     import onnx
 
+    from sim_shim.config import SimConfig
+
+    fx, fy, cx, cy = SimConfig(world="pool").intrinsics()
+    cam = {"width": 320, "height": 180, "fx": fx, "fy": fy, "cx": cx, "cy": cy, "tilt_deg": tilt}
     m = onnx.load(str(SHIPPED))
-    keep = [p for p in m.metadata_props if p.key != camera_fit.TILT_KEY]  # level models have no key
+    keep = [p for p in m.metadata_props if p.key not in (camera_fit.TILT_KEY, "aquabev.camera")]
     del m.metadata_props[:]
     m.metadata_props.extend(keep)
+    m.metadata_props.append(onnx.StringStringEntryProto(key="aquabev.camera", value=json.dumps(cam)))
     m.metadata_props.append(onnx.StringStringEntryProto(key=camera_fit.TILT_KEY, value=f"{tilt:g}"))
     out = tmp_path / f"tilt{tilt:g}.onnx"
     onnx.save(m, str(out))
@@ -73,30 +79,33 @@ def test_a_model_without_the_key_was_trained_level_and_the_check_has_a_tolerance
 
 
 def test_config_check_refuses_a_model_trained_at_another_tilt(tmp_path: Path) -> None:
-    ok = run_cli("config", "check", str(profile(tmp_path, SHIPPED_TILT)))
-    assert ok.returncode == 0, ok.stderr  # the shipped model on a camera at its own tilt
-    r = run_cli("config", "check", str(profile(tmp_path, OTHER_TILT)))
-    assert r.returncode == 2, r.stderr
-    assert "key camera.tilt_deg:" in r.stderr and f"differs from the {SHIPPED_TILT:g}°" in r.stderr
+    level, tilted = tilted_model(tmp_path, LEVEL), tilted_model(tmp_path, TILTED)
+    ok = run_cli("config", "check", str(profile(tmp_path, LEVEL, level)))
+    assert ok.returncode == 0, ok.stderr  # a level model on a level camera
+    r = run_cli("config", "check", str(profile(tmp_path, TILTED, level)))
+    assert r.returncode == 2, r.stderr  # its upper rows look above where a camera 30° down sees
+    assert "key camera.tilt_deg:" in r.stderr and "trained at 0°" in r.stderr
+    assert "at tilt 30°" in r.stderr and "does not see" in r.stderr
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
-    m_other = tilted_model(tmp_path, OTHER_TILT)
-    assert run_cli("config", "check", str(profile(tmp_path, OTHER_TILT, m_other))).returncode == 0  # the switch
-    r = run_cli("config", "check", str(profile(tmp_path, SHIPPED_TILT, m_other)))
-    assert r.returncode == 2 and "key camera.tilt_deg:" in r.stderr and f"differs from the {OTHER_TILT:g}°" in r.stderr
+    assert run_cli("config", "check", str(profile(tmp_path, TILTED, tilted))).returncode == 0  # the switch
+    r = run_cli("config", "check", str(profile(tmp_path, LEVEL, tilted)))
+    assert r.returncode == 2 and "key camera.tilt_deg:" in r.stderr and "trained at 30°" in r.stderr
 
 
 def test_the_preflight_camera_check_names_the_tilt(tmp_path: Path) -> None:
-    found, _ = model_camera.problems(profile_mod.load(profile(tmp_path, OTHER_TILT)))
-    assert [p.key for p in found] == ["camera.tilt_deg"] and "trained at" in found[0].message
-    assert model_camera.problems(profile_mod.load(profile(tmp_path, SHIPPED_TILT)))[0] == []
+    level = tilted_model(tmp_path, LEVEL)
+    found, _ = model_camera.problems(profile_mod.load(profile(tmp_path, TILTED, level)))
+    assert found and {p.key for p in found} == {"camera.tilt_deg"} and "trained at" in found[0].message
+    assert model_camera.problems(profile_mod.load(profile(tmp_path, LEVEL, level)))[0] == []
 
 
 def test_the_service_does_not_serve_a_model_of_another_tilt(router: str, bus_client: Any, tmp_path: Path) -> None:
-    """`python -m perception` with [camera].tilt_deg at another tilt than the shipped model's (30 while it is
-    level): state error, one log line naming both tilts, no grid."""
+    """`python -m perception` with [camera].tilt_deg 30 and a model trained level on the simulator's camera:
+    state error, one log line naming both tilts, no grid."""
     bus = bus_client()
     lis = Listener(bus)
-    proc = subprocess.Popen([sys.executable, "-m", "perception", "--profile", str(profile(tmp_path, OTHER_TILT))],
+    path = profile(tmp_path, TILTED, tilted_model(tmp_path, LEVEL))
+    proc = subprocess.Popen([sys.executable, "-m", "perception", "--profile", str(path)],
                             cwd=REPO, env=child_env(router), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
     try:
@@ -107,10 +116,10 @@ def test_the_service_does_not_serve_a_model_of_another_tilt(router: str, bus_cli
                 refused = next((h for h in lis.health if h.state == "error"), None)
             time.sleep(0.2)
         assert refused is not None, "no health in state error"
-        assert f"camera tilt {OTHER_TILT:g}°" in refused.last_error and "trained at" in refused.last_error
+        assert "at tilt 30°" in refused.last_error and "trained at 0°" in refused.last_error
         assert not lis.grids
     finally:
         out = stop_process(proc, signal.SIGTERM, 20)[1]
     assert "Traceback" not in out, out
-    errors = [line for line in out.splitlines() if "ERROR" in line and f"camera tilt {OTHER_TILT:g}°" in line]
+    errors = [line for line in out.splitlines() if "ERROR" in line and "at tilt 30°" in line]
     assert len(errors) == 1, out  # logged once (not at every retry), one line

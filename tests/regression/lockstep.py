@@ -53,9 +53,18 @@ def read(path: str | Path) -> list[Message]:
     return sorted(iter_messages(path), key=lambda m: m.log_time_ns)
 
 
+def camera_tilt(path: str | Path) -> float:
+    """The camera tilt a recording was made at: `[camera].tilt_deg` of the profile the recorder attached."""
+    from bus.mcap_read import recorded_profile
+
+    return float(((recorded_profile(path) or {}).get("camera") or {}).get("tilt_deg", 0.0))
+
+
 class Perception:
-    def __init__(self, model: str | Path = MODEL, threads: int = 1):
-        self.core = BevCore(BevModel(model, threads=threads))
+    def __init__(self, model: str | Path = MODEL, threads: int = 1, camera_tilt_deg: float = 0.0):
+        """`camera_tilt_deg`: the recording's; frames at another tilt than the model's are rotated onto its
+        camera, as the service does (a level-contract model, perception/camera_fit.py)."""
+        self.core = BevCore(BevModel(model, threads=threads), camera_tilt_deg=camera_tilt_deg)
 
     def run(self, msgs: Iterable[Message]) -> list[tuple[int, Any]]:
         """(log time, perception/bev grid) for every camera/image."""
@@ -112,7 +121,7 @@ def run(path: str | Path, cfg: MissionConfig, perception: Perception | None = No
     """The whole lockstep replay of one recording: perception/bev summaries plus mission map and target
     summaries at every publish period of recorded time."""
     msgs = read(path)
-    perception = perception or Perception()
+    perception = perception or Perception(camera_tilt_deg=camera_tilt(path))
     bevs = perception.run(msgs)
     inputs = ("nav/pose", "sonar/points")
     events: list[tuple[int, int, Any]] = [(m.log_time_ns, 1, m) for m in msgs if m.topic in inputs]

@@ -59,7 +59,8 @@ VARIANTS: dict[str, tuple[type[BevModel], int, Callable[[Any], None] | None]] = 
 
 def _run(cls: type[BevModel], threads: int, configure: Callable[[Any], None] | None) -> dict[str, list[Any]]:
     p = lockstep.Perception(threads=threads)
-    p.core = BevCore(cls(lockstep.MODEL, threads=threads, configure=configure))
+    p.core = BevCore(cls(lockstep.MODEL, threads=threads, configure=configure),
+                     camera_tilt_deg=lockstep.camera_tilt(RECORDING))
     return json.loads(json.dumps(lockstep.run(RECORDING, lockstep.sim_mission_config(), p)))
 
 

@@ -28,8 +28,14 @@ def model_tilt(path: Path) -> float:
 
 
 def test_the_recording_is_at_the_shipped_models_tilt() -> None:
-    rec, model = recording_tilt(RECORDING), model_tilt(lockstep.MODEL)
-    camera_fit.check_tilt(rec, model, f"model {lockstep.MODEL.name} (re-record {RECORDING.name})")
+    """At the model's tilt, or one the replay rotates onto its camera (a level-contract model: CameraFit)."""
+    rec = recording_tilt(RECORDING)
+    core = lockstep.Perception(camera_tilt_deg=rec).core
+    model = core.model.info
+    if model.camera is None:
+        camera_fit.check_tilt(rec, model.tilt_deg, f"model {lockstep.MODEL.name} (re-record {RECORDING.name})")
+    else:
+        core.make_fit(camera_fit.described_camera(model.camera, rec, model.tilt_deg))
 
 
 def test_the_check_refuses_a_recording_at_another_tilt() -> None:
