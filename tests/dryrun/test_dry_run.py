@@ -16,7 +16,9 @@ from tests.conftest import run_cli
 @pytest.fixture(scope="module")
 def dry_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("dry") / "run"
-    r = run_cli("dry-run", "--world", "L-1", "--time-limit", "75", "--speed", "0", "--isolated", "--json",
+    # 30 s of mission: it explores from ~3 s, has asked the planner and covered targets by ~10 s, and comes home by
+    # itself (a 75 s mission took 102 s of simulated time, this one about half)
+    r = run_cli("dry-run", "--world", "L-1", "--time-limit", "30", "--speed", "0", "--isolated", "--json",
                 "--out", str(out), timeout=900)
     return r, out
 

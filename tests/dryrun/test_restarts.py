@@ -2,7 +2,8 @@
 the truth front end, so no perception process): a SIGKILL of the vehicle service, which the launcher restarts,
 does not end the mission (it waits the grace period, then explores on and ends normally), and a SIGKILL of the
 mission service in the sim profile (`on_restart = "resume"`) comes back exploring the same mission with its
-saved maps. What happened is read from the recording's mission/status."""
+saved maps. Both kills in one run, the vehicle's first (one stack to start, not two). What happened is read
+from the recording's mission/status."""
 
 from __future__ import annotations
 
@@ -24,7 +25,14 @@ from bus.messages import SyncAck
 from bus.session import Bus
 from mission.maps import WorldMaps
 
+# 12 s of mission, exploring from ~3 s (arming first): the vehicle is killed at once, the mission once it has saved
+# its maps after the vehicle's return (~6 s), so seconds of exploring follow each restart
 TIME_LIMIT_S = 12.0
+# the sonar off (neither restart involves it: its ray casting is simulator work the test has no use for), at most
+# 4 s of the way home before surfacing where it is (a normal end: RETURNING's timeout leads to SURFACING, DONE),
+# maps saved every 1 s, not 10
+LIGHT = {"sim": {"sonar_emulator": ""},
+         "mission": {"executor": {"returning_timeout_s": 4.0}, "maps": {"save_period_s": 1.0}}}
 
 
 HOLDER = "restart-test"  # this test as one more synchronous consumer of the simulator's camera frames
@@ -33,28 +41,29 @@ HOLDER = "restart-test"  # this test as one more synchronous consumer of the sim
 class Run:
     """A dry run on a thread; `kill(name)` SIGKILLs one of its processes (the pid from the launcher's log).
 
-    With `hold=True` the test is one of the simulator's synchronous nodes ([sim].sync_nodes): it answers every
-    camera frame on sim/sync at once, except while `holding`, which keeps the simulated world still."""
+    The test is one of the simulator's synchronous nodes ([sim].sync_nodes, with the mission): it answers every
+    camera frame on sim/sync at once, except while `holding`, which keeps the simulated world still. Starting a
+    Python process takes seconds of wall time on a loaded 2-core machine, which the simulator would count as
+    seconds of simulated time (and the autopilot's 3 s pilot-input failsafe with it), so each restart is made with
+    the world held (one unanswered frame) from just before the kill until the new process is up: the restart then
+    costs the simulated time its links take to come up, as a quick restart on a quiet machine does."""
 
-    def __init__(self, out: Path, extra: dict[str, Any] | None = None, hold: bool = False):
+    def __init__(self, out: Path):
         self.out = out
-        # A short mission: 12 s of exploring, and at most 8 s of the way home before surfacing where it is (a
-        # normal end too: RETURNING's timeout leads to SURFACING and DONE), so the run fits a test.
-        extra = merge({"mission": {"executor": {"returning_timeout_s": 8.0}}}, extra or {})
-        if hold:
-            # the vehicle outside the barrier ([vehicle].sync off): a killed vehicle process cannot answer its
-            # frames, and the world is to stand still only while this test holds it
-            extra = merge(extra, {"sim": {"sync_nodes": ["mission", HOLDER], "sync_timeout_s": 120.0},
-                                  "vehicle": {"sync": False}})
+        # the vehicle outside the barrier ([vehicle].sync off): a killed vehicle process cannot answer its frames,
+        # and the world is to stand still only while this test holds it
+        extra = merge(LIGHT, {"sim": {"sync_nodes": ["mission", HOLDER], "sync_timeout_s": 120.0},
+                              "vehicle": {"sync": False}})
         self.dr = DryRun(DryRunOptions(world="L-1", frontend="truth", time_limit_s=TIME_LIMIT_S, isolated=True,
                                        quiet=True, out_dir=out, extra=extra))
         self.result: dict[str, Any] = {}
         self.error: BaseException | None = None
         self.holding = threading.Event()
         self.held: int | None = None  # the frame not answered while holding
+        self.mission_acked = 0  # the newest frame the mission has answered
+        self.mission_health = 0  # mission/health messages received (the service's loop runs)
         self.bus: Bus | None = None
-        if hold:
-            threading.Thread(target=self._answer_frames, daemon=True).start()
+        threading.Thread(target=self._answer_frames, daemon=True).start()
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
 
@@ -68,12 +77,27 @@ class Run:
             else:
                 self.bus.publish("sim/sync", SyncAck(node=HOLDER, stamp_ns=stamp))  # type: ignore[union-attr]
 
+        def on_sync(_t: str, msg: Any, _r: int) -> None:
+            if msg.node == "mission" and not msg.phase:
+                self.mission_acked = max(self.mission_acked, msg.stamp_ns)
+
+        def on_health(_t: str, _msg: Any, _r: int) -> None:
+            self.mission_health += 1
+
+        self.bus.subscribe("sim/sync", on_sync)
+        self.bus.subscribe("mission/health", on_health)
         self.bus.subscribe("camera/image", on_frame)
+
+    def hold(self) -> int:
+        """Hold the next frame: the simulated world stands still until `release`."""
+        self.holding.set()
+        return self.wait("the simulator to wait on a held frame", lambda: self.held, 30)
 
     def release(self) -> None:
         self.holding.clear()
         if self.held is not None and self.bus is not None:
             self.bus.publish("sim/sync", SyncAck(node=HOLDER, stamp_ns=self.held))
+        self.held = None
 
     def _run(self) -> None:
         try:
@@ -140,27 +164,84 @@ def vehicle_gap_s(rec: Path, killed_ns: int) -> float:
     return (back - last) / 1e9 if back is not None else math.inf
 
 
-def test_a_vehicle_restart_mid_mission_is_waited_for_and_the_mission_ends_normally(tmp_path: Path) -> None:
-    # Starting a Python process takes seconds of wall time on a loaded 2-core machine, which the simulator
-    # would count as seconds of simulated time (and the autopilot's 3 s pilot-input failsafe with it). So the
-    # test holds the simulated world still (one unanswered frame) from just before the kill until the new
-    # vehicle process holds its liveliness token: the restart then costs the simulated time of its link coming
-    # up (the autopilot's 1 Hz heartbeat), as a quick restart on a quiet machine does.
-    run = Run(tmp_path / "run", hold=True)
+def saved_while_exploring(run: Run, after_s: float) -> dict[str, Any] | None:
+    """The mission's saved record, once a save while EXPLORING is from after `after_s` of the mission."""
+    try:
+        rec = json.loads((run.out / "mission" / "mission.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return rec if rec["state"] == "EXPLORING" and rec["elapsed_s"] >= after_s else None
+
+
+def kill_mission(run: Run, after_s: float) -> dict[str, Any]:
+    """Once the mission has saved its maps while exploring after `after_s`, SIGKILL it with the world held (a frame
+    the mission has answered: the new process is not asked for it) and release the world once the new process'
+    loop runs (its second health message: it has subscribed to what it answers)."""
+    run.wait("the mission to save its maps while exploring",
+             lambda: exploring(run, 0) and saved_while_exploring(run, after_s), 150)
+    mission = run.dr.prof.mission
+    assert mission is not None
+    saved = WorldMaps(mission.maps)
+    saved.load(run.out / "mission" / "maps.npz")
+    held = run.hold()
+    run.wait("the mission's answer to the held frame", lambda: run.mission_acked >= held, 30)
+    killed_ns = run.kill("mission")
+    n = run.mission_health
+    run.wait("the new mission process' health", lambda: run.mission_health >= n + 2, 120)
+    run.release()
+    return {"mission_killed_ns": killed_ns, "saved_area": saved.explored_area_m2()}
+
+
+@pytest.fixture(scope="module")
+def restarts(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """One run, two restarts: the vehicle's as soon as the mission explores, then the mission's once it has saved
+    its maps after the vehicle's return. Should the first end the mission (the vehicle back too late, see the
+    test), the mission's restart is made in a second run."""
+    d = tmp_path_factory.mktemp("restarts")
+    run = Run(d / "run")
     run.wait("the mission to explore", lambda: exploring(run, 0.0), 150)
-    run.holding.set()
-    run.wait("the simulator to wait on a held frame", lambda: run.held is not None, 30)
-    killed_ns = run.kill("vehicle")
+    run.hold()
+    out: dict[str, Any] = {"run": run, "vehicle_killed_ns": run.kill("vehicle")}
     assert run.bus is not None
     run.wait("the new vehicle process' token", lambda: "vehicle" in run.bus.alive_services(0.5), 120)  # type: ignore
     run.release()
-    res = run.finish()
+
+    def went_on_or_ended() -> Any:
+        """The mission's status once the vehicle is back (or given up on): it explores on, or ends."""
+        st = run.dr.status
+        ended = st is not None and st.state in ("RETURNING", "SURFACING", "DONE", "ABORTED")
+        if st is not None and ("vehicle service back" in mission_log(run) or ended):
+            return st
+        return None
+
+    back = run.wait("the mission to go on or end", went_on_or_ended, 120)
+    if back.state == "EXPLORING":
+        out.update(kill_mission(run, back.elapsed_s + 1.5))  # a save from after the vehicle's return
+        out["result"] = out["mission_result"] = run.finish()
+        out["mission_run"] = run
+    else:
+        out["result"] = run.finish()
+        second = Run(d / "second")
+        second.wait("the mission to explore", lambda: exploring(second, 0.0), 150)
+        out.update(kill_mission(second, 4.5))  # a periodic save after the one on entering EXPLORING (~3 s)
+        out["mission_result"] = second.finish()
+        out["mission_run"] = second
+    return out
+
+
+def mission_log(run: Run) -> str:
+    log = run.out / "logs" / "mission.log"
+    return log.read_text(errors="replace") if log.exists() else ""
+
+
+def test_a_vehicle_restart_mid_mission_is_waited_for_and_the_mission_ends_normally(restarts: dict[str, Any]) -> None:
+    run, res, killed_ns = restarts["run"], restarts["result"], restarts["vehicle_killed_ns"]
     rec = Path(res["recording"])
     after = [s for t, s in statuses(rec) if t > killed_ns]
     states = [s["state"] for s in after]
     assert states and states[0] == "EXPLORING", states[:5]
     assert {s["mission_id"] for s in after} == {res["mission_id"]}
-    log = (run.out / "logs" / "mission.log").read_text()
+    log = mission_log(run)
     assert "vehicle service went away" in log
     # How long the restart took in simulated time depends on this machine's load (starting a Python process
     # against the simulator's pace); the default grace period is 2 s, the autopilot's pilot-input failsafe
@@ -172,6 +253,7 @@ def test_a_vehicle_restart_mid_mission_is_waited_for_and_the_mission_ends_normal
                     " must; the within-grace case needs a less loaded machine")
     if gap < 1.6:
         assert res["state"] == "DONE", (gap, res)
+        # the mission's own restart later in the run is at most a moment PAUSED, never ABORTED
         assert "ABORTED" not in states and states[-1] == "DONE", sorted(set(states))
         assert res["collisions"] == 0
         assert "vehicle service back: EXPLORING goes on" in log
@@ -179,27 +261,10 @@ def test_a_vehicle_restart_mid_mission_is_waited_for_and_the_mission_ends_normal
         assert res["state"] in ("DONE", "ABORTED"), (gap, res)
 
 
-def test_a_mission_restart_in_the_sim_profile_resumes_exploring_with_its_maps(tmp_path: Path) -> None:
-    # The simulator waits for the mission's answer to each camera frame; a dead mission's is never coming, so
-    # it goes on without it after 1 s rather than the default 30. Maps saved every 2 s, not 10: a short run.
-    run = Run(tmp_path / "run", extra={"sim": {"sync_timeout_s": 1.0}, "mission": {"maps": {"save_period_s": 2.0}}})
-    state_dir = run.out / "mission"
-
-    def saved_while_exploring() -> dict[str, Any] | None:
-        """A periodic save after the one on entering EXPLORING: maps with something in them."""
-        try:
-            rec = json.loads((state_dir / "mission.json").read_text())
-        except (OSError, ValueError):
-            return None
-        return rec if rec["state"] == "EXPLORING" and rec["elapsed_s"] >= 6.0 else None
-
-    run.wait("the mission to save its maps while exploring", lambda: exploring(run, 0) and saved_while_exploring(), 150)
-    saved = WorldMaps(run.dr.prof.mission.maps)  # type: ignore[attr-defined]
-    saved.load(state_dir / "maps.npz")
-    saved_area = saved.explored_area_m2()
+def test_a_mission_restart_in_the_sim_profile_resumes_exploring_with_its_maps(restarts: dict[str, Any]) -> None:
+    run, res, killed_ns = restarts["mission_run"], restarts["mission_result"], restarts["mission_killed_ns"]
+    saved_area = restarts["saved_area"]
     assert saved_area > 1.0
-    killed_ns = run.kill("mission")
-    res = run.finish()
     assert res["state"] == "DONE", res
     after = [s for t, s in statuses(Path(res["recording"])) if t > killed_ns]
     states = [s["state"] for s in after]
@@ -208,5 +273,5 @@ def test_a_mission_restart_in_the_sim_profile_resumes_exploring_with_its_maps(tm
     assert {s["mission_id"] for s in after} == {res["mission_id"]}
     first = after[0]
     assert first["explored_area_m2"] >= 0.99 * saved_area, (first, saved_area)  # the saved maps, not empty ones
-    log = (run.out / "logs" / "mission.log").read_text()
+    log = mission_log(run)
     assert "restored mission-" in log and "resumed (on_restart = resume)" in log

@@ -20,9 +20,10 @@ from aquabev.dryrun import DryRun, DryRunOptions
 from bus import codec
 from bus.mcap_read import iter_messages
 
-# No sonar (its runs are below); a short way home, so a run is about 25 s of simulated time.
+# No sonar (its runs are below); a short way home (4 s, then surfacing), so a run is about 19 s of simulated time
+# (~190 camera frames from the first step; 8 s home made it 23 s)
 LIGHT = {"sim": {"sonar_emulator": ""},
-         "mission": {"executor": {"returning_timeout_s": 8.0, "surfacing_timeout_s": 8.0}}}
+         "mission": {"executor": {"returning_timeout_s": 4.0, "surfacing_timeout_s": 8.0}}}
 SLOW_VEHICLE = {"vehicle": {"inject_delay_s": 0.05}}
 # the sonar on (the profile's emulator and driver), a shorter mission: one of the slowest tests
 SONAR = {"mission": {"executor": {"returning_timeout_s": 5.0, "surfacing_timeout_s": 5.0}}}
