@@ -83,6 +83,30 @@ def lamp_falloff(range_m: np.ndarray, ray_cos: np.ndarray, ambient: float = 0.35
     return ambient + (1 - ambient) * ray_cos**3 / (1.0 + (r / ref_m) ** 2)
 
 
+class JerlovLook:
+    """The live camera in a Jerlov water type (`[sim] jerlov`): one appearance of sim_shim/appearance.py, drawn
+    once from (seed, type) with the type fixed (its water, sun, lamps, particles, noise, blur, colour gains), and
+    that model's image formation applied to every frame (`form`), so a dry run records frames in the water the
+    datasets' held-out sets use. The per-frame randomness (sensor noise, marine snow, caustics) comes from the
+    caller's seeded generator. The JPEG quality stays the profile's `[sim] jpeg_quality`."""
+
+    def __init__(self, water_type: str, seed: int = 0, camera_depth_m: float = 3.0):
+        import zlib
+
+        from sim_shim import appearance as look  # appearance imports this module
+
+        self.look = look
+        rng = np.random.default_rng([seed, zlib.crc32(f"jerlov:{water_type}".encode())])
+        self.appearance = look.sample(rng, camera_depth_m=camera_depth_m, only=[water_type])
+
+    def form(self, rgb: np.ndarray, range_m: np.ndarray, seg: np.ndarray, ray_cos: np.ndarray,
+             rng: np.random.Generator, fx: float) -> np.ndarray:
+        """In-air render, range along each ray (m, inf open water), segmentation, each ray's cosine to the optical
+        axis → the underwater image (uint8), as `aquabev sim dataset --appearance random` forms one."""
+        out: np.ndarray = self.look.apply(rgb, range_m, seg, ray_cos, self.appearance, rng, fx=fx)
+        return out
+
+
 class Camera:
     """Renders a named MuJoCo camera offscreen on the CPU (EGL or OSMesa). One instance per thread."""
 

@@ -76,6 +76,10 @@ class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     jpeg_quality: int = 85
     water_type: WaterType = "coastal"
     visibility_m: float | None = None  # None: the water type's own; else scales attenuation to this visibility
+    # A Jerlov water type (I IA IB II III 1C 3C 5C 7C): the camera's image is formed with the datasets' appearance
+    # model (sim_shim/appearance.py) in one look of that type, drawn once from `seed` (sim_shim/camera.py
+    # JerlovLook), instead of water_type's. None: water_type's look, as before.
+    jerlov: str | None = None
     lights: bool = False  # vehicle lamps: light falloff with range and off-axis angle
     sonar_rate_hz: float = 5.0  # 0 disables the sonar rays
     sonar_mode: Literal["low-frequency", "high-frequency"] = "low-frequency"
@@ -122,6 +126,13 @@ class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
             raise ValueError(f"jpeg_quality: must be 1..100, found {self.jpeg_quality}")
         if self.visibility_m is not None and self.visibility_m <= 0:
             raise ValueError(f"visibility_m: must be > 0, found {self.visibility_m}")
+        if self.jerlov is not None:
+            from sim_shim.appearance import JERLOV_TYPES  # only when set: it imports the renderer
+
+            if self.jerlov not in JERLOV_TYPES:
+                raise ValueError(f"jerlov: unknown Jerlov water type {self.jerlov!r}; known: {', '.join(JERLOV_TYPES)}")
+            if self.visibility_m is not None:
+                raise ValueError("jerlov: the Jerlov type sets the water's attenuation; leave visibility_m unset")
         fx, fy = self.intrinsics()[:2]
         if abs(fx - fy) > 1e-3 * fx:
             raise ValueError(f"camera_fy: MuJoCo cameras have square pixels; fx={fx:g} and fy={fy:g} differ")

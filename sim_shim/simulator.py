@@ -55,6 +55,7 @@ class Simulator:
         self.ever_in_view: set[int] = self.coverage.ever_in_view  # ids with any top sample seen
         self.rng = np.random.default_rng(config.seed)
         self.water = cam_mod.WATER_TYPES[config.water_type].at_visibility(config.visibility_m)
+        self.jerlov = cam_mod.JerlovLook(config.jerlov, config.seed) if config.jerlov is not None else None
         self.camera = (cam_mod.Camera(self.model, "rov_cam", config.camera_width, config.camera_height)
                        if render else None)
         self._label_camera: cam_mod.Camera | None = None
@@ -96,7 +97,10 @@ class Simulator:
         assert self.camera is not None, "simulator built with render=False"
         with self.lock:
             rgb, depth = self.camera.render(self.data)
+            seg = self.camera.render_segmentation(None) if self.jerlov is not None else None  # the same instant
         rng_m = self.camera.range_of(depth)
+        if self.jerlov is not None and seg is not None:  # [sim] jerlov: the datasets' appearance model
+            return self.jerlov.form(rgb, rng_m, seg, 1.0 / self.camera.ray_scale, self.rng, self.camera.fx), depth
         lamp = cam_mod.lamp_falloff(rng_m, 1.0 / self.camera.ray_scale) if self.config.lights else None
         return cam_mod.form_image(rgb, rng_m, self.water, lamp, 0.01, self.rng), depth
 

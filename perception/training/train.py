@@ -399,6 +399,28 @@ def run_stage(
     return net
 
 
+def for_labels(cfg: settings.TrainConfig, man: dict[str, Any]) -> tuple[settings.TrainConfig, list[str]]:
+    """The config with every loss term the set has no labels for turned off, and the names of those turned
+    off. A set whose manifest names its labelled fields (`labels.fields`; the sonar labels of `aquabev dataset
+    from-recording`: structure and observability) holds zeros for the others: with no `target` the target
+    task loss, L_sfp and L_tgt (all supervised by the target labels) would teach "no target anywhere", and
+    L_distill is off too (its teacher learns every field from the true depth, which such a set lacks). The
+    occupancy (structure ∪ target) is structure alone there, so the nav stage's occupancy task loss is off as
+    well (a base stage, when one runs, still learns it); L_anchor, which holds the occupancy head to the
+    starting weights, stays. A set without `labels.fields` has every field."""
+    fields = (man.get("labels") or {}).get("fields")
+    if not fields or "target" in fields:
+        return cfg, []
+    task, w = cfg.task, cfg.weights
+    changes_t = {k: 0.0 for k in ("target", "occupancy") if getattr(task, k) > 0}
+    changes_w = {k: 0.0 for k in ("sfp", "tgt", "distill") if getattr(w, k) > 0}
+    off = [f"task_{k}" for k in changes_t] + list(changes_w)
+    d = settings.to_dict(cfg)
+    d["task"].update(changes_t)
+    d["weights"].update(changes_w)
+    return settings.from_dict(d), off
+
+
 def grid_dict(grid: BevGrid) -> dict[str, Any]:
     return {k: getattr(grid, k) for k in grid.__dataclass_fields__}
 
@@ -431,6 +453,9 @@ def train(
     hw = (cfg.model.input_h, cfg.model.input_w)
     lim = cfg.train.limit_frames or None
     man = ds.load_manifest(data)
+    cfg, off = for_labels(cfg, man)
+    if off:
+        print(f"labels: {', '.join(man['labels']['fields'])} only; off: {', '.join(off)}", flush=True)
     grid = ds.grid_of(man)
     fr = ds.load_split(data, "train", hw, lim, stride=cfg.train.frame_stride, cache=cache)
     val = (

@@ -1,0 +1,77 @@
+"""`[sim] jerlov`: the live simulator's camera in a Jerlov water type (sim_shim/appearance.py's model, one seeded
+look), against the simulator's own water (`water_type`) when it is unset; a bad type is a one-line profile error."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from aquabev import stack as profile_mod
+from sim_shim import appearance as look
+from sim_shim.camera import WATER_TYPES, form_image
+from sim_shim.config import SimConfig
+from sim_shim.simulator import Simulator
+from tests.conftest import run_cli
+
+
+def _frame(cfg: SimConfig) -> tuple[np.ndarray, Simulator]:
+    sim = Simulator(cfg, camera_tilt_deg=30.0)
+    n, e = 1.0, -2.0
+    sim.set_pose((n, e, float(sim.world.seabed.depth_at(n, e)) - 1.5), 0.4)
+    rgb, _depth = sim.render_rgb()
+    return rgb, sim
+
+
+def test_unset_is_todays_render_and_5c_differs() -> None:
+    plain, sim = _frame(SimConfig(world="L-1"))
+    try:
+        assert sim.jerlov is None
+        # today's render: the in-air image through water_type's water, noise 0.01 from the seeded generator
+        air, depth = sim.camera.render(sim.data)  # type: ignore[union-attr]
+        today = form_image(air, sim.camera.range_of(depth), WATER_TYPES["coastal"], None, 0.01,  # type: ignore[union-attr]
+                           np.random.default_rng(0))
+        assert np.array_equal(plain, today)
+    finally:
+        sim.close()
+    jer, sim5 = _frame(SimConfig(world="L-1", jerlov="5C"))
+    try:
+        app = sim5.jerlov.appearance  # type: ignore[union-attr]
+        assert app.water_type == "5C" == look.water_type_of(app.turbidity)
+        assert jer.shape == plain.shape and jer.dtype == np.uint8
+        diff = np.abs(jer.astype(float) - plain.astype(float)).mean()
+        assert diff > 5.0, diff
+        # the appearance model's image of this look: its in-air render, range, segmentation, ray cosines
+        air, rng_m, ray_cos = sim5.render_in_air()
+        seg = sim5.render_segmentation(reuse_scene=True)
+        want = look.apply(air, rng_m, seg, ray_cos, app, np.random.default_rng(0), fx=sim5.camera.fx)  # type: ignore[union-attr]
+        assert np.array_equal(jer, want)
+    finally:
+        sim5.close()
+
+
+def test_the_look_is_seeded() -> None:
+    a, sa = _frame(SimConfig(world="L-1", jerlov="5C", seed=3))
+    b, sb = _frame(SimConfig(world="L-1", jerlov="5C", seed=3))
+    c, sc = _frame(SimConfig(world="L-1", jerlov="7C", seed=3))
+    try:
+        assert sa.jerlov.appearance == sb.jerlov.appearance  # type: ignore[union-attr]
+        assert np.array_equal(a, b)
+        assert sc.jerlov.appearance.water_type == "7C"  # type: ignore[union-attr]
+        assert not np.array_equal(a, c)
+    finally:
+        for s in (sa, sb, sc):
+            s.close()
+
+
+def test_a_bad_type_is_a_one_line_profile_error(tmp_path: Path) -> None:
+    with pytest.raises(profile_mod.ProfileError) as e:
+        profile_mod.derive("sim", {"sim": {"jerlov": "9Z"}}, tmp_path / "bad.toml")
+    msg = str(e.value)
+    assert "key sim.jerlov" in msg and "9Z" in msg and "\n" not in msg, msg
+    assert ", ".join(look.JERLOV_TYPES) in msg
+    with pytest.raises(profile_mod.ProfileError, match="visibility_m"):
+        profile_mod.derive("sim", {"sim": {"jerlov": "5C", "visibility_m": 4.0}}, tmp_path / "bad2.toml")
+    r = run_cli("config", "check", str(tmp_path / "bad.toml"))
+    assert r.returncode == 2 and "sim.jerlov" in r.stderr and "Traceback" not in r.stderr, r.stderr
