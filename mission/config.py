@@ -30,7 +30,15 @@ class MapConfig(_S):
     x_max_m: float = 20.0
     y_min_m: float = -20.0
     y_max_m: float = 20.0
-    fusion: Literal["max", "mean"] = "max"
+    fusion: Literal["max", "mean", "evidence"] = "max"
+    # evidence fusion (structure; mission/maps.py WorldMaps._evidence): each observation adds its log-odds times
+    # its observability and a range weight (1 up to evidence_near_m from the camera, falling linearly to
+    # evidence_far_weight at the BEV's far edge); evidence against structure counts evidence_free_weight as much;
+    # the sum is held within ±evidence_clamp
+    evidence_near_m: float = 4.0
+    evidence_far_weight: float = 0.3
+    evidence_free_weight: float = 0.5
+    evidence_clamp: float = 3.0
     observed_threshold: float = 0.5  # a BEV cell counts as observed above this observability
     obstacle_threshold: float = 0.5  # structure (or sonar) above this is an obstacle
     explored_threshold: float = 0.5  # explored map above this is explored space
@@ -58,6 +66,10 @@ class MapConfig(_S):
         "observed_threshold": (0.0, 1.0, False, ""),
         "obstacle_threshold": (0.0, 1.0, False, ""),
         "explored_threshold": (0.0, 1.0, False, ""),
+        "evidence_near_m": (0.0, 50.0, False, "m"),
+        "evidence_far_weight": (0.0, 1.0, True, ""),
+        "evidence_free_weight": (0.0, 1.0, True, ""),
+        "evidence_clamp": (0.1, 20.0, False, ""),
         "pose_max_gap_s": (0.0, 10.0, True, "s"),
         "pose_history_s": (0.0, 3600.0, True, "s"),
         "sonar_height_band_m": (0.0, 50.0, False, "m"),

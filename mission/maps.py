@@ -2,7 +2,9 @@
 
 Each `perception/bev` frame is placed with the pose at the image's time, interpolated from the
 `nav/pose` history (`PoseHistory`); a frame without a valid pose is skipped and counted. Structure and
-target are fused over the cells the frame observed, by max or by mean; observability is fused by max
+target are fused over the cells the frame observed, by max, by mean, or (structure) by evidence: log-odds
+weighted by the cell's observability and range, so that later, nearer views can open a gap a far view
+closed (the target layer then stays max); observability is fused by max
 into the explored map. Sonar points (world frame) form a separate, decaying obstacle layer. Pure: time
 comes in with the messages.
 """
@@ -131,6 +133,11 @@ class WorldMaps:
         if self.cfg.fusion == "max":
             self.structure[jx, jy] = np.maximum(self.structure[jx, jy], s[seen])
             self.target[jx, jy] = np.maximum(self.target[jx, jy], g[seen])
+        elif self.cfg.fusion == "evidence":
+            w = obs[seen] * self.range_weight(rows[seen], cols[seen])
+            first = self.count[jx, jy] == 0
+            self.structure[jx, jy] = self._evidence(self.structure[jx, jy], first, s[seen], w)
+            self.target[jx, jy] = np.maximum(self.target[jx, jy], g[seen])  # a target once seen stays in the chain
         else:
             n = self.count[jx, jy].astype(np.float32)
             self.structure[jx, jy] += (s[seen] - self.structure[jx, jy]) / (n + 1)
@@ -141,6 +148,31 @@ class WorldMaps:
         self.last_view = (pose, mask)
         self.frames_fused += 1
         return True
+
+    def range_weight(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """How much one observation of a BEV cell weighs in evidence fusion, by its range from the camera: 1 up
+        to `evidence_near_m`, falling linearly to `evidence_far_weight` at the grid's far edge (the far cells are
+        a few image rows each, and the front ends' structure extent is widest there)."""
+        b, c = self.bev, self.cfg
+        r = np.hypot((rows + 0.5) * b.cell_m, (cols + 0.5) * b.cell_m - b.y_half_m)
+        span = max(b.x_max_m - c.evidence_near_m, 1e-6)
+        w = 1.0 - (1.0 - c.evidence_far_weight) * (r - c.evidence_near_m) / span
+        return np.clip(w, c.evidence_far_weight, 1.0).astype(np.float32)
+
+    def _evidence(self, p: np.ndarray, first: np.ndarray, s: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Log-odds fusion: the cell's log-odds (0, even odds, before its first observation) plus the frame's,
+        weighted by w; evidence against structure counts `evidence_free_weight` as much as evidence for it (a
+        gap has to be seen open more often than a wall closed), and the sum is held within ±`evidence_clamp`
+        so that no belief is beyond revision. Stored as the probability, so the map's layers, thresholds and
+        files are the same as max fusion's."""
+        c = self.cfg
+        eps = 1e-3
+        prior = np.where(first, 0.0, np.log(np.clip(p, eps, 1 - eps) / np.clip(1 - p, eps, 1 - eps)))
+        s = np.clip(s, eps, 1 - eps)
+        e = np.log(s / (1 - s)) * w
+        e = np.where(e < 0, e * c.evidence_free_weight, e)
+        lo = np.clip(prior + e, -c.evidence_clamp, c.evidence_clamp)
+        return (1.0 / (1.0 + np.exp(-lo))).astype(np.float32)
 
     def _footprint(self, pose: Pose2D) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """World cells whose centre falls inside the BEV grid at pose, with the BEV cell of each.

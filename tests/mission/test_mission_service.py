@@ -136,7 +136,10 @@ def test_a_mission_arms_explores_pauses_and_aborts(mission_proc, bus_client) -> 
         assert sp.velocity is not None and sp.yaw_rate is not None and sp.valid_until_ns > sp.stamp_ns
         assert wait_for(lambda: got["map/structure"], 20)
         g = got["map/structure"][-1]
-        assert g.frame_id == "world" and g.fields[0].name == "structure" and max(np.frombuffer(g.data, np.float32)) == 1
+        # the stand-in's structure 1.0, fused by the sim profile's evidence fusion: an obstacle, held below 1 by
+        # the log-odds bound (mission/maps.py)
+        smax = max(np.frombuffer(g.data, np.float32))
+        assert g.frame_id == "world" and g.fields[0].name == "structure" and 0.9 < smax <= 1
         assert wait_for(lambda: got["mission/status"], 20)
         st: MissionStatus = got["mission/status"][-1]
         assert st.mission_id == r["mission_id"] and st.explored_area_m2 > 30
