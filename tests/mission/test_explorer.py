@@ -278,8 +278,11 @@ def test_a_way_home_the_map_has_closed_is_flown_back_along_the_vehicles_own_trai
     crossing = x.path[(x.path[:, 0] > 2.4) & (x.path[:, 0] < 3.6)]
     assert len(crossing) and np.abs(crossing[:, 1]).max() < 0.3  # through the wall only where the vehicle flew
     clr, _ = x.free_space()
-    assert clr[sp.cell_of(3.0, 0.0)] > x.cfg.mddp.hull_radius_m + x.cfg.planner.path_margin_m
+    assert clr[sp.cell_of(3.0, 0.0)] > x.cfg.mddp.hull_radius_m  # the hull fits where it flew
     assert clr[sp.cell_of(3.0, 2.0)] == 0.0  # the rest of the wall stands
+    # beside the trail, beyond the hull's sweep, the wall stands too (a wider corridor, hull + margin + a cell,
+    # cleared it, and on K-2 the oracle's vehicle hit such a structure on the way home)
+    assert clr[sp.cell_of(3.0, 0.5)] == 0.0 and clr[sp.cell_of(3.0, -0.5)] == 0.0
 
 
 def test_a_gap_the_vehicle_parked_at_is_planned_around_and_used_again_only_when_nothing_else_goes() -> None:
