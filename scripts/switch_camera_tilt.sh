@@ -91,7 +91,8 @@ fx, fy, cx, cy = sim.intrinsics()
 cam = Intrinsics(sim.camera_width, sim.camera_height, fx, fy, cx, cy)
 for path, want in ((nav, arm), (base, "base")):
     info = BevModel(path, threads=1).info
-    assert info.arm == want, f"{path}: arm {info.arm!r}, expected {want!r}"
+    # an arm of the capacity sweep is named ARM-<candidate> (perception/training/capacity.py), e.g. tgt-w32_160x90
+    assert info.arm == want or info.arm.startswith(want + "-"), f"{path}: arm {info.arm!r}, expected {want!r}"
     assert info.camera is not None, f"{path}: no aquabev.camera (intrinsics) in its metadata"
     CameraFit(cam, info.camera, tilt, info.tilt_deg)  # a level-contract model (tilt 0, virtual camera) passes
     how = "as trained" if info.tilt_deg == tilt else f"rotated onto its {info.camera.describe()}"

@@ -84,6 +84,7 @@ def test_bad_model_files_raise_model_errors(tmp_path: Path, tiny_onnx: Path) -> 
 def test_frontends_pick_the_shipped_models() -> None:
     from perception.config import PerceptionConfig
 
-    assert BevModel(PerceptionConfig().model_path(), threads=1).info.arm == "tgt"  # picked on validation
+    # the tgt arm, picked on validation; the capacity sweep names its candidates tgt-<width>_<input>
+    assert BevModel(PerceptionConfig().model_path(), threads=1).info.arm.split("-")[0] == "tgt"
     assert BevModel(PerceptionConfig(frontend="aquabev").model_path(), threads=1).info.arm == "base"
     assert PerceptionConfig(frontend="depth").model_path().name == "depth_net.onnx"
