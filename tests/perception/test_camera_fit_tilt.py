@@ -73,6 +73,24 @@ def level_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
+def v1_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The shipped model's weights with the v1 models' geometry: the simulator's own camera, level (tilt 0)."""
+    import onnx
+
+    m = onnx.load(str(SHIPPED))
+    keep = [p for p in m.metadata_props if p.key not in ("aquabev.camera", camera_fit.TILT_KEY)]
+    del m.metadata_props[:]
+    m.metadata_props.extend(keep)
+    m.metadata_props.append(
+        onnx.StringStringEntryProto(key="aquabev.camera", value=json.dumps(cam_dict(SIM_CAM, tilt_deg=0.0)))
+    )
+    m.metadata_props.append(onnx.StringStringEntryProto(key=camera_fit.TILT_KEY, value="0"))
+    out = tmp_path_factory.mktemp("v1") / "v1.onnx"
+    onnx.save(m, str(out))
+    return out
+
+
+@pytest.fixture(scope="module")
 def tilted_frame() -> np.ndarray:
     """A frame of the simulator's camera pitched 30° down (RGB, 320x180)."""
     from sim_shim.simulator import Simulator
@@ -172,7 +190,9 @@ def test_dataset_rectify_refuses_with_one_line(tmp_path: Path) -> None:
     assert r.returncode == 2 and "exists" in r.stderr, r.stderr
 
 
-def test_the_core_serves_a_level_model_from_a_tilted_sim_frame(tilted_frame: np.ndarray, level_model: Path) -> None:
+def test_the_core_serves_a_level_model_from_a_tilted_sim_frame(
+    tilted_frame: np.ndarray, level_model: Path, v1_model: Path
+) -> None:
     model = BevModel(level_model, threads=1)
     grid = BevCore(model, camera_tilt_deg=TILT).process(jpeg(tilted_frame), (SIM_CAM,))
     assert grid.timestamp.ToNanoseconds() == STAMP
@@ -181,8 +201,8 @@ def test_the_core_serves_a_level_model_from_a_tilted_sim_frame(tilted_frame: np.
     with pytest.raises(FrameError) as e:  # the same model from a level camera: refused, not served
         BevCore(model, camera_tilt_deg=0.0).process(jpeg(tilted_frame), (SIM_CAM,))
     assert e.value.reason == "narrow_fov"
-    with pytest.raises(FrameError) as e:  # the v1 model from the tilted camera: refused
-        BevCore(BevModel(SHIPPED, threads=1), camera_tilt_deg=TILT).process(jpeg(tilted_frame), (SIM_CAM,))
+    with pytest.raises(FrameError) as e:  # a v1-geometry model (the level sim camera) from the tilted camera: refused
+        BevCore(BevModel(v1_model, threads=1), camera_tilt_deg=TILT).process(jpeg(tilted_frame), (SIM_CAM,))
     assert e.value.reason == "narrow_fov" and "at tilt 30°" in str(e.value)
 
 

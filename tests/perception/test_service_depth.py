@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import signal
 import time
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -14,8 +15,8 @@ import cv2
 import numpy as np
 
 from bus import bev_grid, messages
-from perception.depth_frontend import DepthFrontEnd
-from tests.conftest import stop_process, wait_for
+from perception.depth_frontend import DepthFrontEnd, _manifest_camera
+from tests.conftest import REPO, stop_process, wait_for
 from tests.perception.test_depth_frontend import calibration, raw
 from tests.perception.test_service import FRAME, Listener, frame, start
 
@@ -32,7 +33,17 @@ def test_oracle_frontend_matches_depth_and_segmentation_by_stamp(
     f = next(f for f in man["frames"] if (cv2.imread(str(synth_data / f["seg"]), cv2.IMREAD_UNCHANGED) == 3).any())
     depth = np.load(synth_data / f["depth"]).astype(np.float32)
     seg = cv2.imread(str(synth_data / f["seg"]), cv2.IMREAD_UNCHANGED)
-    want = DepthFrontEnd().predict_frame(f, synth_data)
+    # the offline front end on the same depth and segmentation, unprojected at the tilt the service runs at
+    # (its profile's [camera].tilt_deg; the embedded `sim`), not the synthetic set's own
+    tilt = float(tomllib.loads((REPO / "config/sim.toml").read_text())["camera"]["tilt_deg"])
+    fe = DepthFrontEnd()
+    want = fe.fields(
+        depth[:: fe.stride, :: fe.stride],
+        seg[:: fe.stride, :: fe.stride],
+        _manifest_camera(synth_data),
+        f["pose"]["orientation"],
+        tilt,
+    )
     bus = bus_client()
     lis = Listener(bus)
     proc = start(router, None, "oracle")
