@@ -27,8 +27,8 @@ from perception.bev import BevCore, BevModel, FrameError, decode_jpeg
 from perception.camera_fit import CameraFit, CameraFitError, Intrinsics
 from sim_shim.config import SimConfig
 from tests.conftest import REPO, child_env, run_cli, stop_process
-from tests.perception.test_camera_tilt_contract import profile
-from tests.perception.test_service import FRAME, SHIPPED, Listener, send_until
+from tests.perception.test_camera_tilt_contract import profile, with_camera
+from tests.perception.test_service import FRAME, Listener, send_until
 
 TILT = 30.0
 _FX, _FY, _CX, _CY = SimConfig(world="pool").intrinsics()
@@ -58,36 +58,14 @@ def cam_dict(c: Intrinsics, **extra: float) -> dict[str, Any]:
 @pytest.fixture(scope="module")
 def level_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The shipped model's weights with a level-contract model's metadata: the virtual camera, tilt 0."""
-    import onnx
-
-    m = onnx.load(str(SHIPPED))
-    keep = [p for p in m.metadata_props if p.key not in ("aquabev.camera", camera_fit.TILT_KEY)]
-    del m.metadata_props[:]
-    m.metadata_props.extend(keep)
     cam = cam_dict(LEVEL_CAM, tilt_deg=0.0, rectified_from_tilt_deg=TILT)
-    m.metadata_props.append(onnx.StringStringEntryProto(key="aquabev.camera", value=json.dumps(cam)))
-    m.metadata_props.append(onnx.StringStringEntryProto(key=camera_fit.TILT_KEY, value="0"))
-    out = tmp_path_factory.mktemp("level") / "level.onnx"
-    onnx.save(m, str(out))
-    return out
+    return with_camera(tmp_path_factory.mktemp("level") / "level.onnx", cam, 0.0)
 
 
 @pytest.fixture(scope="module")
 def v1_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The shipped model's weights with the v1 models' geometry: the simulator's own camera, level (tilt 0)."""
-    import onnx
-
-    m = onnx.load(str(SHIPPED))
-    keep = [p for p in m.metadata_props if p.key not in ("aquabev.camera", camera_fit.TILT_KEY)]
-    del m.metadata_props[:]
-    m.metadata_props.extend(keep)
-    m.metadata_props.append(
-        onnx.StringStringEntryProto(key="aquabev.camera", value=json.dumps(cam_dict(SIM_CAM, tilt_deg=0.0)))
-    )
-    m.metadata_props.append(onnx.StringStringEntryProto(key=camera_fit.TILT_KEY, value="0"))
-    out = tmp_path_factory.mktemp("v1") / "v1.onnx"
-    onnx.save(m, str(out))
-    return out
+    return with_camera(tmp_path_factory.mktemp("v1") / "v1.onnx", cam_dict(SIM_CAM, tilt_deg=0.0), 0.0)
 
 
 @pytest.fixture(scope="module")

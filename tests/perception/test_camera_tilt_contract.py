@@ -34,26 +34,30 @@ SIM = tomllib.loads(profile_mod.resolve("sim").read_text())
 LEVEL, TILTED = 0.0, 30.0
 
 
-def tilted_model(tmp_path: Path, tilt: float) -> Path:
-    """The shipped model's weights with `aquabev.camera` the simulator's camera and `aquabev.camera_tilt_deg`
-    `tilt`: a model trained on that camera's raw frames at that tilt."""
+def with_camera(out: Path, cam: dict[str, Any], tilt: float) -> Path:
+    """The shipped model's weights with `aquabev.camera` = cam and `aquabev.camera_tilt_deg` = tilt, at out:
+    a model of known geometry, whatever ships."""
     import json
 
     import onnx
 
-    from sim_shim.config import SimConfig
-
-    fx, fy, cx, cy = SimConfig(world="pool").intrinsics()
-    cam = {"width": 320, "height": 180, "fx": fx, "fy": fy, "cx": cx, "cy": cy, "tilt_deg": tilt}
     m = onnx.load(str(SHIPPED))
     keep = [p for p in m.metadata_props if p.key not in (camera_fit.TILT_KEY, "aquabev.camera")]
     del m.metadata_props[:]
     m.metadata_props.extend(keep)
     m.metadata_props.append(onnx.StringStringEntryProto(key="aquabev.camera", value=json.dumps(cam)))
     m.metadata_props.append(onnx.StringStringEntryProto(key=camera_fit.TILT_KEY, value=f"{tilt:g}"))
-    out = tmp_path / f"tilt{tilt:g}.onnx"
     onnx.save(m, str(out))
     return out
+
+
+def tilted_model(tmp_path: Path, tilt: float) -> Path:
+    """A model trained on the simulator's camera's raw frames at `tilt`."""
+    from sim_shim.config import SimConfig
+
+    fx, fy, cx, cy = SimConfig(world="pool").intrinsics()
+    cam = {"width": 320, "height": 180, "fx": fx, "fy": fy, "cx": cx, "cy": cy, "tilt_deg": tilt}
+    return with_camera(tmp_path / f"tilt{tilt:g}.onnx", cam, tilt)
 
 
 def profile(tmp_path: Path, tilt: float, model: Path | None = None) -> Path:
@@ -105,9 +109,14 @@ def test_the_service_does_not_serve_a_model_of_another_tilt(router: str, bus_cli
     bus = bus_client()
     lis = Listener(bus)
     path = profile(tmp_path, TILTED, tilted_model(tmp_path, LEVEL))
-    proc = subprocess.Popen([sys.executable, "-m", "perception", "--profile", str(path)],
-                            cwd=REPO, env=child_env(router), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "perception", "--profile", str(path)],
+        cwd=REPO,
+        env=child_env(router),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         end = time.monotonic() + 60
         refused = None
