@@ -34,7 +34,10 @@ class MapConfig(_S):
     # evidence fusion (structure; mission/maps.py WorldMaps._evidence): each observation adds its log-odds times
     # its observability and a range weight (1 up to evidence_near_m from the camera, falling linearly to
     # evidence_far_weight at the BEV's far edge); evidence against structure counts evidence_free_weight as much;
-    # the sum is held within ±evidence_clamp
+    # the sum is held within ±evidence_clamp. Within evidence_hold_m of the camera a cell held as structure
+    # (log-odds above zero) takes no evidence against it: that is where the vehicle meets what it cannot see
+    # (the camera, tilted down, loses a structure's top as it closes in), so only views from farther off open it
+    evidence_hold_m: float = 2.0
     evidence_near_m: float = 4.0
     evidence_far_weight: float = 0.3
     evidence_free_weight: float = 0.5
@@ -66,6 +69,7 @@ class MapConfig(_S):
         "observed_threshold": (0.0, 1.0, False, ""),
         "obstacle_threshold": (0.0, 1.0, False, ""),
         "explored_threshold": (0.0, 1.0, False, ""),
+        "evidence_hold_m": (0.0, 50.0, False, "m"),
         "evidence_near_m": (0.0, 50.0, False, "m"),
         "evidence_far_weight": (0.0, 1.0, True, ""),
         "evidence_free_weight": (0.0, 1.0, True, ""),

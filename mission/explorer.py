@@ -552,6 +552,14 @@ class Explorer:
         for v in d.rejections:
             self._log("info", f"verifier rejected a waypoint ({v.check}): {v.feedback}")
         self.waypoint, self.path, self.progress = d.waypoint, path, None
+        if d.waypoint is None and self.chokes.any():
+            # The chokes are a preference (not the way it parked at), not walls: a vehicle that drifted into
+            # its own choke (it starts 0.2 m ahead and is 0.45 m wide) saw no reachable cell beyond a few
+            # around it, and called the reef explored (L-1, process loop, 60 s in, two clusters unseen)
+            self.chokes[:] = False
+            self._log("info", "no acceptable waypoint around the chokes where the vehicle parked: chokes cleared")
+            self.request_decision("chokes cleared", now)
+            return
         if d.waypoint is None:
             self.empty_decisions += 1
             pc = self.cfg.planner

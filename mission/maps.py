@@ -134,9 +134,11 @@ class WorldMaps:
             self.structure[jx, jy] = np.maximum(self.structure[jx, jy], s[seen])
             self.target[jx, jy] = np.maximum(self.target[jx, jy], g[seen])
         elif self.cfg.fusion == "evidence":
-            w = obs[seen] * self.range_weight(rows[seen], cols[seen])
+            r = self.camera_range(rows[seen], cols[seen])
+            w = obs[seen] * self.range_weight(r)
             first = self.count[jx, jy] == 0
-            self.structure[jx, jy] = self._evidence(self.structure[jx, jy], first, s[seen], w)
+            hold = r < self.cfg.evidence_hold_m
+            self.structure[jx, jy] = self._evidence(self.structure[jx, jy], first, s[seen], w, hold)
             self.target[jx, jy] = np.maximum(self.target[jx, jy], g[seen])  # a target once seen stays in the chain
         else:
             n = self.count[jx, jy].astype(np.float32)
@@ -149,28 +151,35 @@ class WorldMaps:
         self.frames_fused += 1
         return True
 
-    def range_weight(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-        """How much one observation of a BEV cell weighs in evidence fusion, by its range from the camera: 1 up
-        to `evidence_near_m`, falling linearly to `evidence_far_weight` at the grid's far edge (the far cells are
-        a few image rows each, and the front ends' structure extent is widest there)."""
+    def camera_range(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Range in metres from the camera (the BEV grid's origin) of BEV cells (rows, cols)."""
+        b = self.bev
+        return np.hypot((rows + 0.5) * b.cell_m, (cols + 0.5) * b.cell_m - b.y_half_m)
+
+    def range_weight(self, r: np.ndarray) -> np.ndarray:
+        """How much one observation of a BEV cell weighs in evidence fusion, by its range r from the camera: 1
+        up to `evidence_near_m`, falling linearly to `evidence_far_weight` at the grid's far edge (the far cells
+        are a few image rows each, and the front ends' structure extent is widest there)."""
         b, c = self.bev, self.cfg
-        r = np.hypot((rows + 0.5) * b.cell_m, (cols + 0.5) * b.cell_m - b.y_half_m)
         span = max(b.x_max_m - c.evidence_near_m, 1e-6)
         w = 1.0 - (1.0 - c.evidence_far_weight) * (r - c.evidence_near_m) / span
         return np.clip(w, c.evidence_far_weight, 1.0).astype(np.float32)
 
-    def _evidence(self, p: np.ndarray, first: np.ndarray, s: np.ndarray, w: np.ndarray) -> np.ndarray:
+    def _evidence(
+        self, p: np.ndarray, first: np.ndarray, s: np.ndarray, w: np.ndarray, hold: np.ndarray
+    ) -> np.ndarray:
         """Log-odds fusion: the cell's log-odds (0, even odds, before its first observation) plus the frame's,
         weighted by w; evidence against structure counts `evidence_free_weight` as much as evidence for it (a
         gap has to be seen open more often than a wall closed), and the sum is held within ±`evidence_clamp`
-        so that no belief is beyond revision. Stored as the probability, so the map's layers, thresholds and
+        so that no belief is beyond revision. Where `hold` (the cell within `evidence_hold_m` of the camera), a
+        cell held as structure takes no evidence against it. Stored as the probability, so the map's layers, thresholds and
         files are the same as max fusion's."""
         c = self.cfg
         eps = 1e-3
         prior = np.where(first, 0.0, np.log(np.clip(p, eps, 1 - eps) / np.clip(1 - p, eps, 1 - eps)))
         s = np.clip(s, eps, 1 - eps)
         e = np.log(s / (1 - s)) * w
-        e = np.where(e < 0, e * c.evidence_free_weight, e)
+        e = np.where(e < 0, np.where(hold & (prior > 0), 0.0, e * c.evidence_free_weight), e)
         lo = np.clip(prior + e, -c.evidence_clamp, c.evidence_clamp)
         return (1.0 / (1.0 + np.exp(-lo))).astype(np.float32)
 

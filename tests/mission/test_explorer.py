@@ -346,3 +346,21 @@ def test_parked_on_the_way_home_the_vehicle_goes_home_the_way_it_came() -> None:
         r.step()
     assert x.home_by_trail and x.path is not None  # parked: home along the trail
     assert x.executor.state is State.RETURNING
+
+
+def test_a_vehicle_inside_its_own_choke_still_finds_the_frontier() -> None:
+    """L-1, process loop: parked, the vehicle drifted into the choke it had marked ahead of itself (0.2 to 1.2 m
+    ahead, 0.45 m around), the decision's reachable space shrank to the few cells around it, and three empty
+    decisions called the reef explored with two clusters unseen. The chokes give way before the reef is done."""
+    r = Rig()
+    r.start()
+    x = r.x
+    sp = x.maps.spec
+    r.explore(-2, -2, 2, 2)
+    c = sp.cell_of(0.0, 0.0)
+    assert c is not None
+    x.chokes[c[0] - 8 : c[0] + 9, c[1] - 8 : c[1] + 9] = True  # the vehicle stands in a choke 0.8 m across
+    x.waypoint = None
+    x.request_decision("test", r.t)
+    assert x.waypoint is not None and x.waypoint.source == "frontier" and not x.exploration_done
+    assert not x.chokes.any() and x.empty_decisions == 0

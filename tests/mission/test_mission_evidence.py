@@ -113,7 +113,7 @@ def test_range_weight_falls_from_near_to_the_far_edge() -> None:
     m = WorldMaps(MapConfig(fusion="evidence", evidence_near_m=4.0, evidence_far_weight=0.3))
     rows = np.array([30, 39, 52, 63])  # 3.05, 3.95, 5.25, 6.35 m ahead, on the centre line
     cols = np.full(4, G.cols // 2)
-    w = m.range_weight(rows, cols)
+    w = m.range_weight(m.camera_range(rows, cols))
     assert w[0] == pytest.approx(1.0) and w[1] == pytest.approx(1.0)
     assert 0.3 < w[2] < 1.0 and w[3] == pytest.approx(0.3, abs=0.03)
 
@@ -142,3 +142,42 @@ def test_a_nan_frame_erases_no_obstacle(field: str) -> None:
     assert not m.add_frame(bad, NEAR)
     np.testing.assert_array_equal(m.structure, before)
     assert m.frames_rejected == 1
+
+
+HOLD = Pose2D(WALL_X - 1.5, 0.0, 0.0)  # the wall 1.5 m ahead: inside evidence_hold_m, where a collision is made
+
+
+def test_a_wall_is_not_cleared_by_views_from_close_in() -> None:
+    """The process-loop collision (L-1, 30 s, aquabev-nav): closing in on a structure, the tilted camera loses
+    its top and the front end calls the cells open; the vehicle must not erase what it is about to hit."""
+    m = WorldMaps(MapConfig(fusion="evidence", evidence_hold_m=2.0))
+    for _ in range(10):
+        m.add_frame(wall_frame(NEAR, gap_open=False), NEAR)
+    for _ in range(50):  # close in, every view calls the wall open
+        m.add_frame(wall_frame(HOLD, gap_open=False, s_wall=0.02), HOLD)
+    assert m.structure[gap_cell(m)] >= m.cfg.obstacle_threshold
+    for _ in range(20):  # the same from 3.5 m: evidence as before
+        m.add_frame(wall_frame(NEAR, gap_open=False, s_wall=0.02), NEAR)
+    assert m.structure[gap_cell(m)] < m.cfg.obstacle_threshold
+
+
+def test_close_views_still_mark_structure_and_open_unknown_cells() -> None:
+    """The hold zone only keeps structure: a close view marks a wall as any view does, and a cell first seen
+    open from close in is open (not left at even odds, which would wall the vehicle in wherever it goes)."""
+    m = WorldMaps(MapConfig(fusion="evidence", evidence_hold_m=2.0))
+    m.add_frame(wall_frame(HOLD, gap_open=True), HOLD)
+    wall = m.spec.cell_of(WALL_X, 1.5)
+    assert wall is not None and m.structure[wall] >= m.cfg.obstacle_threshold
+    assert m.structure[gap_cell(m)] < m.cfg.obstacle_threshold
+    free = m.spec.cell_of(WALL_X - 0.5, 0.0)
+    assert free is not None and m.structure[free] < 0.1
+
+
+def test_no_hold_zone_lets_close_views_clear_a_wall() -> None:
+    """evidence_hold_m = 0 is the fusion without the zone (the test above can fail)."""
+    m = WorldMaps(MapConfig(fusion="evidence", evidence_hold_m=0.0))
+    for _ in range(10):
+        m.add_frame(wall_frame(NEAR, gap_open=False), NEAR)
+    for _ in range(50):
+        m.add_frame(wall_frame(HOLD, gap_open=False, s_wall=0.02), HOLD)
+    assert m.structure[gap_cell(m)] < m.cfg.obstacle_threshold
