@@ -179,7 +179,14 @@ class MddpConfig(_S):
     steps: int = 20
     dt_first_s: float = 0.012
     dt_last_s: float = 0.17
-    hull_radius_m: float = 0.35  # BlueROV2 Heavy half-width plus margin
+    # The hull's circumscribed radius plus a margin: the simulator's and the real BlueROV2 Heavy's hull is 457 ×
+    # 575 mm, 0.368 m from centre to corner, which a vehicle turning in place beside a structure sweeps (0.35,
+    # the half-width plus margin, let the corners touch structures mapped 0.40-0.44 m off: L-1, aquabev-nav).
+    # Clearances between 0.1 m cell centres come in steps (0.36, 0.40, 0.41, ...): 0.39 keeps 0.40 m and more
+    hull_radius_m: float = 0.39
+    # The hull's half-width (575 mm wide): what the vehicle's own flight proves free either side of its track;
+    # the way home along the trail takes that much (rounded to cells) as free whatever the map holds
+    hull_half_width_m: float = 0.29
     clearance_m: float = 1.0  # obstacle cost is zero beyond this clearance
     lambda_: float = msgspec.field(default=1.0, name="lambda")
     w_obstacle: float = 1.0
@@ -200,6 +207,7 @@ class MddpConfig(_S):
         "dt_first_s": (0.0, 10.0, True, "s"),
         "dt_last_s": (0.0, 10.0, True, "s"),
         "hull_radius_m": (0.0, 5.0, True, "m"),
+        "hull_half_width_m": (0.0, 5.0, True, "m"),
         "clearance_m": (0.0, 50.0, False, "m"),
     }
 

@@ -356,12 +356,14 @@ class Explorer:
         only after the vehicle had flown over it, walled the start off and the vehicle spent the RETURNING
         timeout searching for a gap), the way out is taken as free: the vehicle flew through it at this
         depth. Anything mapped there is below the hull or was mapped after the vehicle passed through it.
-        The corridor is the hull's own sweep (the hull radius, rounded down to cells), not the hull plus the
-        planner's margin: a structure beside the trail, which the hull never swept, stays an obstacle (K-2 with
-        the oracle: a wider corridor cleared a structure 0.4-0.6 m beside the trail and the vehicle hit it on
-        the way home). plan_space lets the grid path follow the trail itself with the hull's clearance."""
+        The corridor is the hull's own sweep (`mddp.hull_half_width_m`, rounded to cells), not the hull radius
+        plus the planner's margin: a structure beside the trail, which the hull never swept, stays an obstacle
+        (K-2 with the oracle: a wider corridor cleared a structure 0.4-0.6 m beside the trail and the vehicle hit
+        it on the way home; a corridor of the 0.40 m hull radius did the same at 0.3-0.4 m, hit by the corners
+        of a vehicle turning on its trail). plan_space lets the grid path follow the trail itself with the
+        hull's clearance."""
         sp = self.maps.spec
-        r = int(math.floor(self.cfg.mddp.hull_radius_m / sp.cell + 1e-9))
+        r = max(1, int(round(self.cfg.mddp.hull_half_width_m / sp.cell)))
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
         return cv2.dilate(self.flown, kernel).astype(bool)
 
@@ -373,8 +375,9 @@ class Explorer:
         clr, traversable = self.free_space()
         free = clr > self.cfg.mddp.hull_radius_m + self.cfg.planner.path_margin_m
         if self.home_by_trail:  # home along the trail: where the centre flew (and a cell around, bridging poses
-            # a cell apart), the hull's clearance is enough
-            free |= cv2.dilate(self.flown, np.ones((3, 3), np.uint8)).astype(bool) & traversable
+            # a cell apart), the clearance the hull flew it with is enough (its half-width: it flew there)
+            flown = cv2.dilate(self.flown, np.ones((3, 3), np.uint8)).astype(bool)
+            free |= flown & (clr > self.cfg.mddp.hull_half_width_m)
         return free & ~self.chokes if chokes else free
 
     def mark_choke(self, pose: Pose2D, goal: tuple[float, float]) -> None:

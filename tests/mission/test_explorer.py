@@ -198,8 +198,9 @@ def test_a_vehicle_parked_beside_a_wall_recovers_to_open_water_and_plans_its_pat
     r.start()
     x = r.x
     sp = x.maps.spec
-    a, b, _ = sp.index(0.45, -2.0)
-    c, d, _ = sp.index(0.65, 2.0)
+    near = x.cfg.mddp.hull_radius_m + 0.1  # the wall's near face: clearance just outside the escape band
+    a, b, _ = sp.index(near, -2.0)
+    c, d, _ = sp.index(near + 0.2, 2.0)
     x.maps.structure[int(a) : int(c) + 1, int(b) : int(d) + 1] = 1.0  # a wall just ahead, across the way
     x.maps.explored[:] = 1.0
     x.waypoint, x.path = Waypoint(4.0, 0.0, "frontier"), None
@@ -278,7 +279,7 @@ def test_a_way_home_the_map_has_closed_is_flown_back_along_the_vehicles_own_trai
     crossing = x.path[(x.path[:, 0] > 2.4) & (x.path[:, 0] < 3.6)]
     assert len(crossing) and np.abs(crossing[:, 1]).max() < 0.3  # through the wall only where the vehicle flew
     clr, _ = x.free_space()
-    assert clr[sp.cell_of(3.0, 0.0)] > x.cfg.mddp.hull_radius_m  # the hull fits where it flew
+    assert clr[sp.cell_of(3.0, 0.0)] > x.cfg.mddp.hull_half_width_m  # the hull fits where it flew
     assert clr[sp.cell_of(3.0, 2.0)] == 0.0  # the rest of the wall stands
     # beside the trail, beyond the hull's sweep, the wall stands too (a wider corridor, hull + margin + a cell,
     # cleared it, and on K-2 the oracle's vehicle hit such a structure on the way home)
