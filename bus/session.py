@@ -141,6 +141,7 @@ class Bus:
         self._pubs: dict[str, Publisher] = {}
         self._entities: list[Any] = []
         self._lock = threading.Lock()
+        self._closed = False  # after close(): a callback still running on Zenoh's thread publishes nothing
         self.decode_errors = 0
 
     @classmethod
@@ -157,7 +158,13 @@ class Bus:
             return self._pubs[topic]
 
     def publish(self, topic: str, msg: Any) -> None:
-        self.publisher(topic).put(msg)
+        if self._closed:  # a subscriber's callback answering after close (sim/sync acks at shutdown): dropped,
+            return  # as anything published on a bus that is gone
+        try:
+            self.publisher(topic).put(msg)
+        except zenoh.ZError:
+            if not self._closed:  # closed between the check and the put: the same
+                raise
 
     def subscribe(
         self,
@@ -173,6 +180,8 @@ class Bus:
         schema = None if raw else topics.schema_of(topic)
 
         def cb(sample: zenoh.Sample) -> None:
+            if self._closed:
+                return
             name = topics.name_of(self.vehicle, str(sample.key_expr))
             data = sample.payload.to_bytes()
             if raw:
@@ -250,6 +259,7 @@ class Bus:
         return names
 
     def close(self) -> None:
+        self._closed = True
         for e in reversed(self._entities):
             try:
                 e.undeclare()

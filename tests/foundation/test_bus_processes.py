@@ -59,3 +59,18 @@ def test_request_reply_and_error_shape(router, bus_client):
         peer.stdin.write("go\ndone\n")
         peer.stdin.flush()
         peer.wait(10)
+
+
+def test_a_callback_that_answers_after_close_publishes_nothing_and_raises_nothing(router, bus_client):
+    """The dry run's sim/sync callback acked a frame while its bus was closing, and Zenoh printed a "callback
+    error" traceback (ZError: session closed). After close(), publish is a no-op, as the bus is gone."""
+    from bus import messages
+
+    a, b = bus_client(), bus_client()
+    got: list = []
+    b.subscribe("sim/sync", lambda _t, m, _r: got.append(m))
+    a.publish("sim/sync", messages.SyncAck(node="test", stamp_ns=1))
+    assert wait_for(lambda: got, 10)
+    a.close()
+    a.publish("sim/sync", messages.SyncAck(node="test", stamp_ns=2))  # a new topic's publisher included
+    a.publish("sim/clock", messages.SimClock(stamp_ns=2, wall_ns=2))
