@@ -64,11 +64,16 @@ def score(
     }
 
 
-def run(data: Path, tol_m: float = 0.3, depth_model: Path | None = None) -> dict[str, Any]:
+def run(data: Path, tol_m: float = 0.3, depth_model: Path | None = None, split: str | None = None) -> dict[str, Any]:
     from perception.depth_frontend import DepthFrontEnd
     from perception.training import dataset as ds
 
     man = ds.load_manifest(data)
+    if split is not None:  # the frames of one split's worlds (the manifest's `splits`, by world)
+        worlds = set((man.get("splits") or {}).get(split) or ())
+        if not worlds:
+            raise SystemExit(f"{data}: the manifest has no split {split!r} (splits: {sorted(man.get('splits') or {})})")
+        man = {**man, "frames": [f for f in man["frames"] if f["world"] in worlds]}
     grid = ds.grid_of(man)
     fan = grid.in_fov()
     area = grid.cell_m**2
@@ -76,6 +81,7 @@ def run(data: Path, tol_m: float = 0.3, depth_model: Path | None = None) -> dict
         "data": str(data),
         "frames": len(man["frames"]),
         "tol_m": tol_m,
+        "split": split,
         "worlds": sorted({f["world"] for f in man["frames"]}),
         "depth": "oracle" if depth_model is None else str(depth_model),
         "ground": {},
@@ -118,9 +124,10 @@ def main() -> int:
     ap.add_argument("--data", type=Path, required=True, help="a dataset of `aquabev sim dataset`")
     ap.add_argument("--tol-m", type=float, default=0.3, help="false/missed beyond this distance (default 0.3)")
     ap.add_argument("--depth-model", type=Path, help="our depth network (ONNX) instead of the oracle's true depth")
+    ap.add_argument("--split", help="only the frames of this split's worlds (e.g. test; default: every frame)")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
-    res = run(args.data, args.tol_m, args.depth_model)
+    res = run(args.data, args.tol_m, args.depth_model, args.split)
     print(f"{res['frames']} frames, worlds {','.join(res['worlds'])}, depth {res['depth']}, tolerance {res['tol_m']} m")
     print(
         "| ground | false m²/frame | false % of true | strict false m²/frame | missed m²/frame | missed % of true "
