@@ -54,6 +54,16 @@ def test_the_dataset_is_in_the_training_format(built: Path) -> None:
     assert sum(np.load(built / f["labels"])["structure"].sum() for f in man["frames"]) > 0
 
 
+def test_the_manifest_records_the_camera_tilt_the_recording_was_made_at(built: Path) -> None:
+    """From the profile the recorder attached (sim_l1.mcap: the sim profile at 30° down); `dataset rectify`
+    and training read the geometry from there (FT set it by hand at stop 23)."""
+    from bus.mcap_read import recorded_profile
+
+    prof = recorded_profile(RECORDING)
+    assert prof is not None and prof["camera"]["tilt_deg"] == 30.0
+    assert ds.load_manifest(built)["camera"]["tilt_deg"] == 30.0
+
+
 def test_structure_agrees_with_the_simulators_geometry_labels(built: Path) -> None:
     from sim_shim import truth
     from sim_shim.config import SimConfig
