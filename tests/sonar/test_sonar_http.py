@@ -198,3 +198,39 @@ def test_service_reports_acoustics_refused(profile, bus_client, emu: Sonar3D15Em
         svc.stop()
         t.join(15)
     assert not t.is_alive()
+
+
+def test_synchronous_a_request_whose_datagrams_never_come_is_answered_and_counted(  # type: ignore[no-untyped-def]
+    profile, bus_client, monkeypatch
+) -> None:
+    """The sonar's UDP path inside the simulator's frame barrier: loopback UDP drops under extreme load, and a
+    driver that waited for datagrams that never come would hold the simulator for ever. A pre-frame request
+    that says 3 datagrams were sent, none of which arrive, is answered after the wait (SYNC_WAIT_S), with the
+    datagrams the driver did receive (0), and the 3 are counted as lost; the same request again gets the same
+    answer, not a second wait."""
+    from bus import messages
+    from sonar_driver import service as svc_mod
+
+    monkeypatch.setattr(svc_mod, "SYNC_WAIT_S", 0.5)
+    cfg = SonarConfig(host="127.0.0.1", http_port=free_port(), udp_mode="unicast", iface_ip="127.0.0.1",
+                      udp_port=free_port(), http_retries=1, http_backoff_s=0.05, http_timeout_s=0.5, sync=True)
+    answers: list = []
+    b = bus_client()
+    b.subscribe("sim/sync", lambda _t, m, _r: answers.append(m) if m.phase == "sonar" else None)
+    health = _health_sub(bus_client)
+    svc, t = _run_service(profile, cfg)
+    try:
+        assert wait_for(lambda: health, 20)  # up and on the bus
+        req = messages.SyncAck(node="sim_shim", stamp_ns=1_000_000_000, phase="request", sonar_datagrams=3)
+        b.publish("sim/sync", req)
+        assert wait_for(lambda: answers, 20), "the request was never answered"
+        a = answers[0]
+        assert a.node == "sonar_driver" and a.stamp_ns == req.stamp_ns and a.sonar_datagrams == 0
+        lost = wait_for(lambda: next((m for m in reversed(health) if m.counters.get("sync_datagrams_lost")), None), 20)
+        assert lost is not None and lost.counters["sync_datagrams_lost"] == 3
+        b.publish("sim/sync", req)  # asked again (the answer crossed it): the same answer at once
+        assert wait_for(lambda: len(answers) >= 2, 10) and answers[1] == a
+        assert lost.counters["sync_datagrams_lost"] == 3 and t.is_alive()
+    finally:
+        svc.stop()
+        t.join(10)
