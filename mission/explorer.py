@@ -372,7 +372,7 @@ class Explorer:
         costmap's inflation, so the paths MDDP is asked to follow leave it room (a path through a gap exactly
         one hull wide is one no sampled arc can follow); less the chokes where the vehicle parked (unless
         chokes=False: the fallback when they close every way)."""
-        clr, traversable = self.free_space()
+        clr, _traversable = self.free_space()
         free = clr > self.cfg.mddp.hull_radius_m + self.cfg.planner.path_margin_m
         if self.home_by_trail:  # home along the trail: where the centre flew (and a cell around, bridging poses
             # a cell apart), the clearance the hull flew it with is enough (its half-width: it flew there)
@@ -556,7 +556,7 @@ class Explorer:
             self._log("info", f"verifier rejected a waypoint ({v.check}): {v.feedback}")
         self.waypoint, self.path, self.progress = d.waypoint, path, None
         if d.waypoint is None and self.chokes.any():
-            # The chokes are a preference (not the way it parked at), not walls: a vehicle that drifted into
+            # The chokes are a preference (not the way it parked at again), not walls: a vehicle that drifted into
             # its own choke (it starts 0.2 m ahead and is 0.45 m wide) saw no reachable cell beyond a few
             # around it, and called the reef explored (L-1, process loop, 60 s in, two clusters unseen)
             self.chokes[:] = False

@@ -172,8 +172,8 @@ class WorldMaps:
         weighted by w; evidence against structure counts `evidence_free_weight` as much as evidence for it (a
         gap has to be seen open more often than a wall closed), and the sum is held within ±`evidence_clamp`
         so that no belief is beyond revision. Where `hold` (the cell within `evidence_hold_m` of the camera), a
-        cell held as structure takes no evidence against it. Stored as the probability, so the map's layers, thresholds and
-        files are the same as max fusion's."""
+        cell held as structure takes no evidence against it. Stored as the probability, so the map's layers,
+        thresholds and files are the same as max fusion's."""
         c = self.cfg
         eps = 1e-3
         prior = np.where(first, 0.0, np.log(np.clip(p, eps, 1 - eps) / np.clip(1 - p, eps, 1 - eps)))
