@@ -35,9 +35,10 @@ class MapConfig(_S):
     # its observability and a range weight (1 up to evidence_near_m from the camera, falling linearly to
     # evidence_far_weight at the BEV's far edge); evidence against structure counts evidence_free_weight as much;
     # the sum is held within ±evidence_clamp. Within evidence_hold_m of the camera a cell held as structure
-    # (log-odds above zero) takes no evidence against it: that is where the vehicle meets what it cannot see
-    # (the camera, tilted down, loses a structure's top as it closes in), so only views from farther off open it
-    evidence_hold_m: float = 2.0
+    # (log-odds above zero) takes no evidence against it, so only views from farther off open it. Off (0) by
+    # default: at 2 m it walled the vehicle in on S-2 (docs/mission.md), and the collision it was for was the
+    # hull radius's
+    evidence_hold_m: float = 0.0
     evidence_near_m: float = 4.0
     evidence_far_weight: float = 0.3
     evidence_free_weight: float = 0.5
