@@ -111,7 +111,10 @@ def run_all(
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        pool_procs = ProcessPoolExecutor(max(1, jobs), mp_context=multiprocessing.get_context("spawn"))
+        pool_procs = ProcessPoolExecutor(
+            max(1, jobs), mp_context=multiprocessing.get_context("spawn"),
+            initializer=die_with_parent, initargs=(os.getpid(),),
+        )
 
     def one(case: tuple[str, str]) -> None:
         w, f = case
@@ -137,6 +140,20 @@ def run_all(
         if pool_procs is not None:
             pool_procs.shutdown()
     return [done[c] for c in cases]
+
+
+def die_with_parent(parent_pid: int, period_s: float = 1.0) -> None:
+    """A bench worker's initializer: exit when the bench process is gone. A bench stopped by SIGTERM or SIGKILL
+    (not Ctrl-C, which reaches the whole process group) left its spawn workers running their 600 s missions,
+    two cores busy for nobody, and the next bench beside them."""
+
+    def watch() -> None:
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(1)
+            time.sleep(period_s)
+
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
 
 
 def measured(r: dict[str, Any]) -> bool:
