@@ -30,6 +30,7 @@ import numpy as np
 
 from bus import frames
 from bus.bev_grid import DEFAULT_GRID, BevGrid
+from bus.mcap_read import recorded_profile
 from perception import sonar_eval as se
 from sim_shim.config import SimConfig
 
@@ -198,8 +199,6 @@ def recorded_tilt(path: Path) -> float:
     """The camera's downward tilt the recording was made at: `[camera].tilt_deg` of the profile the recorder
     attached (recordings without one, or a profile without the key: 0, level, as the profiles' default). The
     manifest records it so that `dataset rectify` and training see the geometry the frames were taken at."""
-    from bus.mcap_read import recorded_profile
-
     try:
         prof = recorded_profile(path) or {}
     except Exception:  # a recording whose attachments do not read: the frames were read, the tilt is unknown
