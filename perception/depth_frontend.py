@@ -227,9 +227,10 @@ class DepthFrontEnd:
                 floor[i] = np.percentile(zs[a:b], self.floor_percentile)
         return floor[ring]
 
-    def predict_frame(self, frame: dict[str, Any], root: Path) -> dict[str, np.ndarray]:
+    def predict_frame(self, frame: dict[str, Any], root: Path, tilt_deg: float | None = None) -> dict[str, np.ndarray]:
         """The evaluation hook: one manifest frame → fields (the seg always from the simulator), unprojected at
-        the tilt the dataset was rendered at (the manifest's camera `tilt_deg`; none recorded: 0)."""
+        the tilt the dataset was rendered at (the manifest's camera `tilt_deg`; none recorded: 0), or at
+        `tilt_deg` when given (what a service running at another tilt would make of the same frame)."""
         cam = _manifest_camera(Path(root))
         seg = _imread(Path(root) / frame["seg"], cv2.IMREAD_UNCHANGED)
         if self.net is None:
@@ -239,7 +240,8 @@ class DepthFrontEnd:
             rgb = cv2.cvtColor(_imread(Path(root) / frame["rgb"], cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
             depth = self.net(rgb)
             seg = cv2.resize(seg, (depth.shape[1], depth.shape[0]), interpolation=cv2.INTER_NEAREST)
-        return self.fields(depth, seg, cam, frame["pose"]["orientation"], float(cam.get("tilt_deg", 0.0)))
+        tilt = float(cam.get("tilt_deg", 0.0)) if tilt_deg is None else float(tilt_deg)
+        return self.fields(depth, seg, cam, frame["pose"]["orientation"], tilt)
 
 
 def check_camera(cam: dict[str, float], orientation: Any) -> None:

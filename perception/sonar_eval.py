@@ -85,6 +85,7 @@ class Recording:
     bev_source: str
     truncated: bool = False
     calibration: Any = None  # the last camera/calibration message, if any
+    profile: dict[str, Any] | None = None  # the profile the recorder attached (profile.json), if any
 
 
 @dataclass
@@ -253,6 +254,7 @@ def read(path: Path, onnx: Path | None = None, threads: int = 2, grid: BevGrid =
         attitude=(np.array(att_t, np.int64), np.array(att_r), np.array(att_p)),
         images=images,
         mounts=_tf_mounts(tfs, prof),
+        profile=prof,
         fov_h_rad=fov_h if fov_h is not None else math.radians(mode_fov),
         range_min_m=float(sonar_cfg.get("range_min_m", 0.2)),
         range_max_m=min(float(sonar_cfg.get("range_max_m", mode_max)), mode_max),

@@ -30,7 +30,6 @@ import numpy as np
 
 from bus import frames
 from bus.bev_grid import DEFAULT_GRID, BevGrid
-from bus.mcap_read import recorded_profile
 from perception import sonar_eval as se
 from sim_shim.config import SimConfig
 
@@ -170,7 +169,7 @@ def build(
             files += list(names.values())
         if not entries:
             raise SonarLabelError(f"{path}: no camera frame has a pose and a sonar frame within {window_s:g} s")
-        cam = {**_camera(rec, shape_hw), "tilt_deg": recorded_tilt(path)}
+        cam = {**_camera(rec, shape_hw), "tilt_deg": recorded_tilt(rec)}
         man = {
             "version": 1,
             "grid": asdict(grid),
@@ -195,15 +194,11 @@ def build(
     return man
 
 
-def recorded_tilt(path: Path) -> float:
+def recorded_tilt(rec: se.Recording) -> float:
     """The camera's downward tilt the recording was made at: `[camera].tilt_deg` of the profile the recorder
     attached (recordings without one, or a profile without the key: 0, level, as the profiles' default). The
     manifest records it so that `dataset rectify` and training see the geometry the frames were taken at."""
-    try:
-        prof = recorded_profile(path) or {}
-    except Exception:  # a recording whose attachments do not read: the frames were read, the tilt is unknown
-        prof = {}
-    tilt = (prof.get("camera") or {}).get("tilt_deg", 0.0)
+    tilt = ((rec.profile or {}).get("camera") or {}).get("tilt_deg", 0.0)
     return float(tilt) if isinstance(tilt, int | float) and math.isfinite(tilt) else 0.0
 
 

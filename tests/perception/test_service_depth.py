@@ -7,16 +7,16 @@ from __future__ import annotations
 import json
 import signal
 import time
-import tomllib
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 
+from aquabev import stack as profile_mod
 from bus import bev_grid, messages
-from perception.depth_frontend import DepthFrontEnd, _manifest_camera
-from tests.conftest import REPO, stop_process, wait_for
+from perception.depth_frontend import DepthFrontEnd
+from tests.conftest import stop_process, wait_for
 from tests.perception.test_depth_frontend import calibration, raw
 from tests.perception.test_service import FRAME, Listener, frame, start
 
@@ -35,15 +35,7 @@ def test_oracle_frontend_matches_depth_and_segmentation_by_stamp(
     seg = cv2.imread(str(synth_data / f["seg"]), cv2.IMREAD_UNCHANGED)
     # the offline front end on the same depth and segmentation, unprojected at the tilt the service runs at
     # (its profile's [camera].tilt_deg; the embedded `sim`), not the synthetic set's own
-    tilt = float(tomllib.loads((REPO / "config/sim.toml").read_text())["camera"]["tilt_deg"])
-    fe = DepthFrontEnd()
-    want = fe.fields(
-        depth[:: fe.stride, :: fe.stride],
-        seg[:: fe.stride, :: fe.stride],
-        _manifest_camera(synth_data),
-        f["pose"]["orientation"],
-        tilt,
-    )
+    want = DepthFrontEnd().predict_frame(f, synth_data, tilt_deg=profile_mod.load("sim").camera.tilt_deg)
     bus = bus_client()
     lis = Listener(bus)
     proc = start(router, None, "oracle")
