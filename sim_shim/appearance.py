@@ -179,16 +179,34 @@ def sample(rng: np.random.Generator, camera_depth_m: float = 3.0,
     )
 
 
+_GRIDS: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}  # (h, w) → float32 (yy, xx) of that size
+
+
+def _pixel_grid(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """float32 (row, column) index of every pixel, made once per image size (read-only: shared between calls)."""
+    grid = _GRIDS.get(shape)
+    if grid is None:
+        yy, xx = np.mgrid[0:shape[0], 0:shape[1]].astype(np.float32)
+        yy.flags.writeable = xx.flags.writeable = False
+        grid = _GRIDS[shape] = (yy, xx)
+    return grid
+
+
 def _caustic_pattern(shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
     """A caustic net in image space (0..1): the product of two sets of crossed wavefronts, sharpened."""
-    h, w = shape
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
-    acc = np.zeros((h, w), np.float32)
+    yy, xx = _pixel_grid(shape)
+    acc = np.zeros(shape, np.float32)
+    phase = np.empty(shape, np.float32)
     for _ in range(3):
         ang = rng.uniform(0, math.pi)
         freq = rng.uniform(0.08, 0.2)
         ph = rng.uniform(0, 2 * math.pi)
-        acc += np.cos(freq * (xx * math.cos(ang) + yy * math.sin(ang)) + ph).astype(np.float32)
+        # cos(freq · (x cos a + y sin a) + ph), float32, the same operations in the same order, into one buffer
+        np.multiply(xx, math.cos(ang), out=phase)
+        phase += yy * math.sin(ang)
+        phase *= freq
+        phase += ph
+        acc += np.cos(phase, out=phase)
     return ((acc / 3.0 + 1.0) / 2.0) ** 4
 
 
@@ -200,20 +218,27 @@ def apply(rgb: np.ndarray, range_m: np.ndarray, seg: np.ndarray, ray_cos: np.nda
     simulator's 80° horizontal field of view)."""
     h, w = rgb.shape[:2]
     fx = w / 1.678 if fx is None else fx
-    j = rgb.astype(np.float32)
-    for cls, gain in ((SEABED, app.seabed_gain), (STRUCTURE, app.structure_gain)):
-        m = seg == cls
-        j[m] *= np.asarray(gain, np.float32)
+    # One colour channel at a time on contiguous H×W planes: the same float32 operations in the same order as the
+    # whole-image form (J = rgb · class gain; · light, clipped, truncated to uint8), so the same bytes, without
+    # numpy's 3-element inner loops over a broadcast H×W×1 light or a boolean gather per class.
+    gain = np.ones((256, 3), np.float32)  # per class id; 1.0 (exact) for the classes without a gain
+    gain[SEABED], gain[STRUCTURE] = app.seabed_gain, app.structure_gain
     # daylight from above: rays looking down at the bed get less of it than the upper image, more with a high sun
-    rows = np.linspace(1.0, 0.0, h, dtype=np.float32)[:, None, None]
-    sun = app.sun_gain * (0.75 + 0.25 * rows * math.sin(math.radians(app.sun_elevation_deg)))
+    rows = np.linspace(1.0, 0.0, h, dtype=np.float32)[:, None]
+    sun = app.sun_gain * (0.75 + 0.25 * rows * math.sin(math.radians(app.sun_elevation_deg)))  # H×1
     if app.caustics > 0:
-        bed = (seg == SEABED)[..., None]
-        sun = sun * np.where(bed, 1.0 + app.caustics * (2.0 * _caustic_pattern((h, w), rng)[..., None] - 0.5), 1.0)
+        lit = 1.0 + app.caustics * (2.0 * _caustic_pattern((h, w), rng) - 0.5)
+        sun = sun * np.where(seg == SEABED, lit, np.float32(1.0))  # H×W
     lamp = lamp_falloff(range_m, ray_cos) if app.lamps else None
-    light = sun if lamp is None else np.clip(sun + lamp[..., None], 0.0, 2.0)
-    j = np.clip(j * light, 0, 255).astype(np.uint8)
-    img: np.ndarray = form_image(j, range_m, app.water, None, app.noise_std, rng).astype(np.float32)
+    light = sun if lamp is None else np.clip(sun + lamp, 0.0, 2.0)
+    lit_rgb = np.empty((h, w, 3), np.uint8)
+    jc = np.empty((h, w), np.float32)
+    for c in range(3):
+        np.multiply(rgb[..., c], np.take(gain[:, c], seg), out=jc, dtype=np.float32)
+        jc *= light
+        np.clip(jc, 0, 255, out=jc)
+        lit_rgb[..., c] = jc
+    img: np.ndarray = form_image(lit_rgb, range_m, app.water, None, app.noise_std, rng).astype(np.float32)
     n = rng.poisson(app.particles_per_mpx * h * w / 1e6)
     if n:
         # marine snow: each flake at a random range in front of the scene, lit like the water it floats in,
@@ -230,7 +255,9 @@ def apply(rgb: np.ndarray, range_m: np.ndarray, seg: np.ndarray, ray_cos: np.nda
                                 strict=True):
             cv2.circle(glow, (int(x), int(y)), int(round(rad)), float(b), -1, cv2.LINE_AA)
         glow = cv2.GaussianBlur(glow, (3, 3), 0.6)
-        img = img + 255.0 * glow[..., None] * np.asarray([0.9, 1.0, 1.0], np.float32)
+        glow *= np.float32(255.0)
+        for c, k in enumerate((0.9, 1.0, 1.0)):  # = img + 255 · glow · (0.9, 1, 1), a plane at a time
+            img[..., c] += glow * np.float32(k)
     if app.blur_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), app.blur_px)
     return np.clip(img + 0.5, 0, 255).astype(np.uint8)

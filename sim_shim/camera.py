@@ -203,17 +203,22 @@ class Camera:
         """Class id per pixel (0 water, 1 seabed, 2 structure, 3 target), uint8 H×W. With data None, of the scene
         the last `render` built (the same instant: its scene update is reused)."""
         self._render(data, segment=True)
-        img = np.flipud(self._rgb).astype(np.int64)
-        seg = img[..., 0] + img[..., 1] * 256 + img[..., 2] * 65536 - 1  # index into scene.geoms, -1 none
-        out = np.zeros(seg.shape, np.uint8)
-        ok = seg >= 0
+        img = np.flipud(self._rgb)
+        # the id colour is the scene geom's index + 1, 24 bits of RGB (a scene holds at most maxgeom < 2^24 geoms)
+        seg = img[..., 0].astype(np.int32)
+        seg |= img[..., 1].astype(np.int32) << 8
+        seg |= img[..., 2].astype(np.int32) << 16
+        seg -= 1  # index into scene.geoms, -1 none
         ngeom = self.scene.ngeom
-        objtype = np.array([self.scene.geoms[i].objtype for i in range(ngeom)])
-        objid = np.array([self.scene.geoms[i].objid for i in range(ngeom)])
-        idx = np.clip(seg, 0, max(ngeom - 1, 0))
-        is_geom = ok & (objtype[idx] == int(mujoco.mjtObj.mjOBJ_GEOM))
-        out[is_geom] = self.geom_class[objid[idx[is_geom]]]
-        return out
+        # class of each scene geom: a model geom's class, 0 (water) for decor and anything not a model geom
+        table = np.zeros(ngeom + 1, np.uint8)  # the last entry: no geom
+        geoms = self.scene.geoms
+        for i in range(ngeom):
+            g = geoms[i]
+            if g.objtype == int(mujoco.mjtObj.mjOBJ_GEOM):
+                table[i] = self.geom_class[g.objid]
+        seg[(seg < 0) | (seg >= ngeom)] = ngeom
+        return np.take(table, seg)
 
     def range_of(self, depth: np.ndarray) -> np.ndarray:
         return depth * self.ray_scale

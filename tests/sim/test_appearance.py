@@ -4,7 +4,9 @@ byte; a held-out water type is never drawn."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 from pathlib import Path
 
 import cv2
@@ -13,6 +15,7 @@ import pytest
 
 from sim_shim import appearance as look
 from sim_shim import dataset
+from sim_shim.camera import form_image, lamp_falloff
 from sim_shim.config import SimConfig
 from sim_shim.simulator import Simulator
 from tests.conftest import run_cli
@@ -123,3 +126,59 @@ def test_bad_appearance_options_are_exit_2(tmp_path: Path, args: tuple[str, ...]
                 "--quiet", *args)
     assert r.returncode == 2 and where in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "d").exists()
+
+
+def _whole_image_apply(rgb: np.ndarray, range_m: np.ndarray, seg: np.ndarray, ray_cos: np.ndarray,
+                       app: look.Appearance, rng: np.random.Generator, fx: float) -> np.ndarray:
+    """The model as written down (whole-image float32 broadcasting; `math` scalars, which NumPy 2 keeps float32):
+    what `apply`'s plane-at-a-time form must equal byte for byte, marine snow and blur included."""
+    h, w = rgb.shape[:2]
+    j = rgb.astype(np.float32)
+    for cls, gain in ((look.SEABED, app.seabed_gain), (look.STRUCTURE, app.structure_gain)):
+        j[seg == cls] *= np.asarray(gain, np.float32)
+    rows = np.linspace(1.0, 0.0, h, dtype=np.float32)[:, None, None]
+    sun = app.sun_gain * (0.75 + 0.25 * rows * math.sin(math.radians(app.sun_elevation_deg)))
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    acc = np.zeros((h, w), np.float32)
+    for _ in range(3):
+        ang, freq, ph = rng.uniform(0, math.pi), rng.uniform(0.08, 0.2), rng.uniform(0, 2 * math.pi)
+        acc += np.cos(freq * (xx * math.cos(ang) + yy * math.sin(ang)) + ph).astype(np.float32)
+    caustic = ((acc / 3.0 + 1.0) / 2.0) ** 4
+    sun = sun * np.where((seg == look.SEABED)[..., None], 1.0 + app.caustics * (2.0 * caustic[..., None] - 0.5), 1.0)
+    light = np.clip(sun + lamp_falloff(range_m, ray_cos)[..., None], 0.0, 2.0)
+    j = np.clip(j * light, 0, 255).astype(np.uint8)
+    img = form_image(j, range_m, app.water, None, app.noise_std, rng).astype(np.float32)
+    n = rng.poisson(app.particles_per_mpx * h * w / 1e6)
+    ys, xs = rng.integers(0, h, n), rng.integers(0, w, n)
+    r = rng.uniform(0.3, 4.0, n)
+    vis = r < np.where(np.isfinite(range_m[ys, xs]), range_m[ys, xs], np.inf)
+    glow = np.zeros((h, w), np.float32)
+    bright = 0.35 + 0.65 * np.exp(-np.asarray(app.beta_d[1]) * r)
+    radius = fx * app.particle_size_mm * 1e-3 / 2 / r
+    small = vis & (radius < 1.0)
+    np.maximum.at(glow, (ys[small], xs[small]), bright[small])
+    for y, x, rad, b in zip(ys[vis & ~small], xs[vis & ~small], radius[vis & ~small], bright[vis & ~small],
+                            strict=True):
+        cv2.circle(glow, (int(x), int(y)), int(round(rad)), float(b), -1, cv2.LINE_AA)
+    img = img + 255.0 * cv2.GaussianBlur(glow, (3, 3), 0.6)[..., None] * np.asarray([0.9, 1.0, 1.0], np.float32)
+    return np.clip(cv2.GaussianBlur(img, (0, 0), app.blur_px) + 0.5, 0, 255).astype(np.uint8)
+
+
+def test_the_image_is_the_models_byte_for_byte_with_lamps_caustics_snow_and_blur() -> None:
+    sim = Simulator(SimConfig(world="L-1"), start_ns=0)
+    try:
+        air, rng_m, cos = sim.render_in_air()
+        seg = sim.render_segmentation(reuse_scene=True)
+    finally:
+        sim.close()
+    assert {1, 2} <= set(np.unique(seg).tolist())  # seabed and structure in view: both gains act
+    base = look.sample(np.random.default_rng(2), only=["3C"])
+    # lamps on, caustics and snow strong, flakes large enough near the camera to be drawn as discs
+    app = dataclasses.replace(base, lamps=True, caustics=0.5, particles_per_mpx=30000.0, particle_size_mm=20.0,
+                              blur_px=1.2, noise_std=0.02)
+    fx = sim.camera.fx  # type: ignore[union-attr]
+    got = look.apply(air, rng_m, seg, cos, app, np.random.default_rng(11), fx=fx)
+    want = _whole_image_apply(air, rng_m, seg, cos, app, np.random.default_rng(11), fx=fx)
+    assert np.array_equal(got, want)
+    shifted = dataclasses.replace(app, seabed_gain=(app.seabed_gain[0] * 1.01, *app.seabed_gain[1:]))
+    assert not np.array_equal(got, look.apply(air, rng_m, seg, cos, shifted, np.random.default_rng(11), fx=fx))
