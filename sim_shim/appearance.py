@@ -210,6 +210,29 @@ def _caustic_pattern(shape: tuple[int, int], rng: np.random.Generator) -> np.nda
     return ((acc / 3.0 + 1.0) / 2.0) ** 4
 
 
+def _marine_snow(range_m: np.ndarray, app: Appearance, rng: np.random.Generator, fx: float) -> np.ndarray | None:
+    """The glow (0..1, float32 H×W) of the marine snow in front of the scene, None when no flake was drawn: each
+    flake at a random range in front of the scene, lit like the water it floats in, its image diameter
+    fx·size/range (sub-pixel flakes are points, softened by a 3×3 blur)."""
+    h, w = range_m.shape
+    n = rng.poisson(app.particles_per_mpx * h * w / 1e6)
+    if not n:
+        return None
+    ys, xs = rng.integers(0, h, n), rng.integers(0, w, n)
+    r = rng.uniform(0.3, 4.0, n)
+    vis = r < np.where(np.isfinite(range_m[ys, xs]), range_m[ys, xs], np.inf)
+    glow: np.ndarray = np.zeros((h, w), np.float32)
+    bright = 0.35 + 0.65 * np.exp(-np.asarray(app.beta_d[1]) * r) * (1.0 if app.lamps else app.sun_gain)
+    radius = fx * app.particle_size_mm * 1e-3 / 2 / r
+    small = vis & (radius < 1.0)
+    np.maximum.at(glow, (ys[small], xs[small]), bright[small])
+    for y, x, rad, b in zip(ys[vis & ~small], xs[vis & ~small], radius[vis & ~small], bright[vis & ~small],
+                            strict=True):
+        cv2.circle(glow, (int(x), int(y)), int(round(rad)), float(b), -1, cv2.LINE_AA)
+    out: np.ndarray = cv2.GaussianBlur(glow, (3, 3), 0.6)
+    return out
+
+
 def apply(rgb: np.ndarray, range_m: np.ndarray, seg: np.ndarray, ray_cos: np.ndarray, app: Appearance,
           rng: np.random.Generator, fx: float | None = None) -> np.ndarray:
     """In-air render (uint8 H×W×3), range along each ray (m, inf open water), segmentation (class ids) and the
@@ -239,22 +262,8 @@ def apply(rgb: np.ndarray, range_m: np.ndarray, seg: np.ndarray, ray_cos: np.nda
         np.clip(jc, 0, 255, out=jc)
         lit_rgb[..., c] = jc
     img: np.ndarray = form_image(lit_rgb, range_m, app.water, None, app.noise_std, rng).astype(np.float32)
-    n = rng.poisson(app.particles_per_mpx * h * w / 1e6)
-    if n:
-        # marine snow: each flake at a random range in front of the scene, lit like the water it floats in,
-        # its image diameter fx·size/range (sub-pixel flakes are points, softened by the blur below)
-        ys, xs = rng.integers(0, h, n), rng.integers(0, w, n)
-        r = rng.uniform(0.3, 4.0, n)
-        vis = r < np.where(np.isfinite(range_m[ys, xs]), range_m[ys, xs], np.inf)
-        glow: np.ndarray = np.zeros((h, w), np.float32)
-        bright = 0.35 + 0.65 * np.exp(-np.asarray(app.beta_d[1]) * r) * (1.0 if app.lamps else app.sun_gain)
-        radius = fx * app.particle_size_mm * 1e-3 / 2 / r
-        small = vis & (radius < 1.0)
-        np.maximum.at(glow, (ys[small], xs[small]), bright[small])
-        for y, x, rad, b in zip(ys[vis & ~small], xs[vis & ~small], radius[vis & ~small], bright[vis & ~small],
-                                strict=True):
-            cv2.circle(glow, (int(x), int(y)), int(round(rad)), float(b), -1, cv2.LINE_AA)
-        glow = cv2.GaussianBlur(glow, (3, 3), 0.6)
+    glow = _marine_snow(range_m, app, rng, fx)
+    if glow is not None:
         glow *= np.float32(255.0)
         for c, k in enumerate((0.9, 1.0, 1.0)):  # = img + 255 · glow · (0.9, 1, 1), a plane at a time
             img[..., c] += glow * np.float32(k)

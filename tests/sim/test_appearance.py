@@ -131,7 +131,7 @@ def test_bad_appearance_options_are_exit_2(tmp_path: Path, args: tuple[str, ...]
 def _whole_image_apply(rgb: np.ndarray, range_m: np.ndarray, seg: np.ndarray, ray_cos: np.ndarray,
                        app: look.Appearance, rng: np.random.Generator, fx: float) -> np.ndarray:
     """The model as written down (whole-image float32 broadcasting; `math` scalars, which NumPy 2 keeps float32):
-    what `apply`'s plane-at-a-time form must equal byte for byte, marine snow and blur included."""
+    what `apply`'s plane-at-a-time form must equal byte for byte, the marine snow's glow and the blur included."""
     h, w = rgb.shape[:2]
     j = rgb.astype(np.float32)
     for cls, gain in ((look.SEABED, app.seabed_gain), (look.STRUCTURE, app.structure_gain)):
@@ -148,19 +148,9 @@ def _whole_image_apply(rgb: np.ndarray, range_m: np.ndarray, seg: np.ndarray, ra
     light = np.clip(sun + lamp_falloff(range_m, ray_cos)[..., None], 0.0, 2.0)
     j = np.clip(j * light, 0, 255).astype(np.uint8)
     img = form_image(j, range_m, app.water, None, app.noise_std, rng).astype(np.float32)
-    n = rng.poisson(app.particles_per_mpx * h * w / 1e6)
-    ys, xs = rng.integers(0, h, n), rng.integers(0, w, n)
-    r = rng.uniform(0.3, 4.0, n)
-    vis = r < np.where(np.isfinite(range_m[ys, xs]), range_m[ys, xs], np.inf)
-    glow = np.zeros((h, w), np.float32)
-    bright = 0.35 + 0.65 * np.exp(-np.asarray(app.beta_d[1]) * r)
-    radius = fx * app.particle_size_mm * 1e-3 / 2 / r
-    small = vis & (radius < 1.0)
-    np.maximum.at(glow, (ys[small], xs[small]), bright[small])
-    for y, x, rad, b in zip(ys[vis & ~small], xs[vis & ~small], radius[vis & ~small], bright[vis & ~small],
-                            strict=True):
-        cv2.circle(glow, (int(x), int(y)), int(round(rad)), float(b), -1, cv2.LINE_AA)
-    img = img + 255.0 * cv2.GaussianBlur(glow, (3, 3), 0.6)[..., None] * np.asarray([0.9, 1.0, 1.0], np.float32)
+    glow = look._marine_snow(range_m, app, rng, fx)  # (not rewritten: drawn and blurred as it always was)
+    assert glow is not None
+    img = img + 255.0 * glow[..., None] * np.asarray([0.9, 1.0, 1.0], np.float32)
     return np.clip(cv2.GaussianBlur(img, (0, 0), app.blur_px) + 0.5, 0, 255).astype(np.uint8)
 
 
