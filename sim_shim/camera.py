@@ -10,6 +10,7 @@ light. Red has the largest β in every water type, so it fades first. No clock, 
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -107,8 +108,15 @@ class JerlovLook:
         return out
 
 
+# The culling below hides geoms by rewriting the model's geom groups for the length of one scene update: cameras of
+# one model on several threads (the simulator's segmentation camera) take this lock for it, so no update sees
+# another's hidden groups and every camera restores the groups it found.
+_SCENE_UPDATE_LOCK = threading.Lock()
+
+
 class Camera:
-    """Renders a named MuJoCo camera offscreen on the CPU (EGL or OSMesa). One instance per thread."""
+    """Renders a named MuJoCo camera offscreen on the CPU (EGL or OSMesa). One instance per thread: its GL context
+    is made current in the thread that renders."""
 
     def __init__(self, model: mujoco.MjModel, camera: str, width: int, height: int):
         self.model, self.width, self.height = model, width, height
@@ -165,18 +173,19 @@ class Camera:
         if data is not None:
             out = self.outside_frustum(data) if self._hide_group is not None else None
             self.culled = int(out.sum()) if out is not None else 0
-            if self.culled:
-                groups = self.model.geom_group
-                saved = groups.copy()
-                groups[out] = self._hide_group
-                try:
+            with _SCENE_UPDATE_LOCK:
+                if self.culled:
+                    groups = self.model.geom_group
+                    saved = groups.copy()
+                    groups[out] = self._hide_group
+                    try:
+                        mujoco.mjv_updateScene(self.model, data, self.opt, self.pert, self.mjcam,
+                                               mujoco.mjtCatBit.mjCAT_ALL, self.scene)
+                    finally:
+                        groups[:] = saved
+                else:
                     mujoco.mjv_updateScene(self.model, data, self.opt, self.pert, self.mjcam,
                                            mujoco.mjtCatBit.mjCAT_ALL, self.scene)
-                finally:
-                    groups[:] = saved
-            else:
-                mujoco.mjv_updateScene(self.model, data, self.opt, self.pert, self.mjcam, mujoco.mjtCatBit.mjCAT_ALL,
-                                       self.scene)
         mujoco.mjr_render(self.viewport, self.scene, self.ctx)
         mujoco.mjr_readPixels(self._rgb, None if segment else self._depth, self.viewport, self.ctx)
 

@@ -8,6 +8,7 @@ whoever flies it: the embedded ArduSub emulator, a test, or a trajectory.
 from __future__ import annotations
 
 import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -59,6 +60,17 @@ class Simulator:
         self.camera = (cam_mod.Camera(self.model, "rov_cam", config.camera_width, config.camera_height)
                        if render else None)
         self._label_camera: cam_mod.Camera | None = None
+        # [sim] jerlov forms the image from the segmentation as well: a second camera renders it, in its own GL
+        # context on a thread of its own, while the colour pass renders (MuJoCo's render calls release the GIL, so
+        # the two passes take both cores where they were one after the other). The same pixels as a segmentation
+        # pass of the colour camera's scene (tests/sim/test_live_water.py).
+        self._seg_pool: ThreadPoolExecutor | None = None
+        self._seg_camera: cam_mod.Camera | None = None
+        if render and self.jerlov is not None:
+            self._seg_pool = ThreadPoolExecutor(1, thread_name_prefix="sim-segmentation")
+            self._seg_camera = self._seg_pool.submit(cam_mod.Camera, self.model, "rov_cam", config.camera_width,
+                                                     config.camera_height).result()
+        self._frame_seg: np.ndarray | None = None  # the segmentation of the last render_rgb, while it is current
         self.sonar = sonar_rays.SonarRayProvider(config.sonar_mode)
         self.cam_id = self.model.camera("rov_cam").id
         self.sonar_site = self.model.site("rov_sonar").id
@@ -96,8 +108,18 @@ class Simulator:
         """(underwater RGB uint8, depth float32 m with inf for open water) of the camera now."""
         assert self.camera is not None, "simulator built with render=False"
         with self.lock:
-            rgb, depth = self.camera.render(self.data)
-            seg = self.camera.render_segmentation(None) if self.jerlov is not None else None  # the same instant
+            seg: np.ndarray | None = None
+            if self._seg_camera is not None and self._seg_pool is not None:  # the same instant, beside the colour
+                pending = self._seg_pool.submit(self._seg_camera.render_segmentation, self.data)
+                try:
+                    rgb, depth = self.camera.render(self.data)
+                finally:
+                    seg = pending.result()
+            else:
+                rgb, depth = self.camera.render(self.data)
+                if self.jerlov is not None:
+                    seg = self.camera.render_segmentation(None)
+            self._frame_seg = seg
         rng_m = self.camera.range_of(depth)
         if self.jerlov is not None and seg is not None:  # [sim] jerlov: the datasets' appearance model
             return self.jerlov.form(rgb, rng_m, seg, 1.0 / self.camera.ray_scale, self.rng, self.camera.fx), depth
@@ -109,6 +131,7 @@ class Simulator:
         axis) of the camera now: what sim_shim/appearance.py forms a randomized underwater image from."""
         assert self.camera is not None, "simulator built with render=False"
         with self.lock:
+            self._frame_seg = None  # a new scene: the last render_rgb's segmentation is no longer its
             rgb, depth = self.camera.render(self.data)
         return rgb, self.camera.range_of(depth), 1.0 / self.camera.ray_scale
 
@@ -117,6 +140,10 @@ class Simulator:
         cheaper: no scene update)."""
         assert self.camera is not None
         with self.lock:
+            if reuse_scene and self._frame_seg is not None:  # [sim] jerlov: render_rgb has it already
+                return self._frame_seg.copy()
+            if not reuse_scene:
+                self._frame_seg = None  # a new scene
             return self.camera.render_segmentation(None if reuse_scene else self.data)
 
     def label_renders(self, scale: int = LABEL_SUPERSAMPLE) -> tuple[np.ndarray, np.ndarray, tuple[float, ...]]:
@@ -180,6 +207,12 @@ class Simulator:
         return frames.euler_from_quat(self.vehicle.state().orientation)[2]
 
     def close(self) -> None:
+        if self._seg_pool is not None:
+            if self._seg_camera is not None:  # its GL context is its thread's
+                self._seg_pool.submit(self._seg_camera.close).result()
+                self._seg_camera = None
+            self._seg_pool.shutdown(wait=True)
+            self._seg_pool = None
         if self.camera is not None:
             self.camera.close()
         if self._label_camera is not None:

@@ -3,6 +3,7 @@ look), against the simulator's own water (`water_type`) when it is unset; a bad 
 
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +50,31 @@ def test_unset_is_todays_render_and_5c_differs() -> None:
         assert np.array_equal(jer, want)
     finally:
         sim5.close()
+
+
+def test_the_segmentation_rendered_beside_the_colour_pass_is_the_colour_cameras() -> None:
+    # [sim] jerlov: a second camera on a thread of its own renders the segmentation while the colour pass renders;
+    # along a flown arc (roll and pitch from the thrusters, culling at every frame) it equals a segmentation pass of
+    # the colour camera's own scene, and the model's geom groups (the culling's) are as they were
+    sim = Simulator(SimConfig(world="O-2", jerlov="1C"), camera_tilt_deg=30.0)
+    try:
+        groups = sim.model.geom_group.copy()
+        sim.command = np.array([0.5, 0.2, 0.1, 0.0, 0.0, 0.3])
+        classes: set[int] = set()
+        for _ in range(15):
+            for _ in range(10):
+                sim.step(0.01)
+            sim.render_rgb()
+            beside = sim.render_segmentation(reuse_scene=True)
+            own = sim.camera.render_segmentation(None)  # type: ignore[union-attr]
+            assert np.array_equal(beside, own)
+            classes |= set(np.unique(own).tolist())
+        assert {0, 1, 2} <= classes
+        assert np.array_equal(sim.model.geom_group, groups)
+        assert any(t.name.startswith("sim-segmentation") for t in threading.enumerate())
+    finally:
+        sim.close()
+    assert not any(t.name.startswith("sim-segmentation") for t in threading.enumerate())
 
 
 def test_the_look_is_seeded() -> None:
