@@ -148,6 +148,7 @@ class GeometryLabeler:
         self.struct_cls = (np.concatenate([np.full(len(s[0][1]), s[1]) for s in samples]) if samples
                            else np.zeros(0, int))
         self.group = np.array([1, 1, 1, 0, 1, 1], np.uint8)  # group 3 is the vehicle
+        self._bev_samples: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # k → bev (x, y) of k×k samples a cell
 
     def target_zone(self, n: np.ndarray, e: np.ndarray) -> np.ndarray:
         """Samples whose cell may overlap a target cluster (decided per cell centre)."""
@@ -156,17 +157,25 @@ class GeometryLabeler:
         ce = (np.floor(e / g.cell_m) + 0.5) * g.cell_m
         zone = np.zeros(n.shape, bool)
         for t in self.world.targets:
-            zone |= np.hypot(cn - t.position[0], ce - t.position[1]) <= t.radius_m + 2 * g.cell_m
+            reach = t.radius_m + 2 * g.cell_m
+            # hypot(a, b) >= max(|a|, |b|) (hypot is faithfully rounded), so only the samples in the cluster's
+            # bounding square can pass: the same test, with hypot on those alone
+            dn, de = cn - t.position[0], ce - t.position[1]
+            box = np.flatnonzero((np.abs(dn) <= reach) & (np.abs(de) <= reach))
+            zone[box[np.hypot(dn[box], de[box]) <= reach]] = True
         return zone
 
     def _cell_samples(self, cam_pos: np.ndarray, yaw: float, k: int, keep) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
         """World (n, e) of k×k samples per grid cell; with keep, only the samples keep(n, e) selects."""
-        g = self.grid
-        off = (np.arange(k) + 0.5) / k * g.cell_m
-        xs = (np.arange(g.rows)[:, None] * g.cell_m + off[None, :]).ravel()
-        ys = (-g.y_half_m + np.arange(g.cols)[:, None] * g.cell_m + off[None, :]).ravel()
-        bx, by = np.meshgrid(xs, ys, indexing="ij")
-        n, e = frames.bev_to_world(bx.ravel(), by.ravel(), float(cam_pos[0]), float(cam_pos[1]), yaw)
+        grid = self._bev_samples.get(k)
+        if grid is None:  # the samples' places in the bev frame: the same for every frame
+            g = self.grid
+            off = (np.arange(k) + 0.5) / k * g.cell_m
+            xs = (np.arange(g.rows)[:, None] * g.cell_m + off[None, :]).ravel()
+            ys = (-g.y_half_m + np.arange(g.cols)[:, None] * g.cell_m + off[None, :]).ravel()
+            bx, by = np.meshgrid(xs, ys, indexing="ij")
+            grid = self._bev_samples[k] = (bx.ravel(), by.ravel())
+        n, e = frames.bev_to_world(grid[0], grid[1], float(cam_pos[0]), float(cam_pos[1]), yaw)
         if keep is not None:
             m = keep(n, e)
             n, e = n[m], e[m]

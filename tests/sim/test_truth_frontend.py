@@ -156,3 +156,31 @@ def test_truth_bev_over_a_real_router(router: str, bus_client, tmp_path: Path) -
         f = decoded(bev[s])
         assert f["structure"].sum() > 0 and f["target"].sum() > 0 and f["observability"].sum() > 1000
     assert "truth BEV on" in out
+
+
+def test_the_target_zone_is_every_cell_centre_within_reach_of_a_cluster() -> None:
+    # the zone's bounding-square prefilter against the test as written: every sample whose (world-aligned) cell
+    # centre lies within radius + 2 cells of a cluster, samples on and just beyond the rim included
+    from sim_shim.config import SimConfig
+    from sim_shim.simulator import Simulator
+    from sim_shim.truth import GeometryLabeler
+
+    sim = Simulator(SimConfig(world="K-1"), render=False)
+    lab = GeometryLabeler(sim.world, sim.model)
+    cell = lab.grid.cell_m
+    rng = np.random.default_rng(4)
+    n, e = [], []
+    for t in sim.world.targets:  # around each cluster, and on circles at the reach itself
+        reach = t.radius_m + 2 * cell
+        n.append(t.position[0] + rng.uniform(-1.5 * reach, 1.5 * reach, 4000))
+        e.append(t.position[1] + rng.uniform(-1.5 * reach, 1.5 * reach, 4000))
+        a = rng.uniform(0, 2 * np.pi, 500)
+        n.append(t.position[0] + reach * np.cos(a))
+        e.append(t.position[1] + reach * np.sin(a))
+    nn, ee = np.concatenate(n), np.concatenate(e)
+    cn, ce = (np.floor(nn / cell) + 0.5) * cell, (np.floor(ee / cell) + 0.5) * cell
+    want = np.zeros(nn.shape, bool)
+    for t in sim.world.targets:
+        want |= np.hypot(cn - t.position[0], ce - t.position[1]) <= t.radius_m + 2 * cell
+    got = lab.target_zone(nn, ee)
+    assert 0.2 < want.mean() < 0.8 and np.array_equal(got, want)
