@@ -12,15 +12,15 @@ from aquabev.navbench import markdown, run_all
 
 
 def test_truth_front_end_covers_every_cluster_of_a_small_reef_and_ends_done(tmp_path: Path) -> None:
-    # O-4, a small reef of 6 clusters: every cluster by ~92 s, exploration complete and home by ~140 s (L-2's 11
-    # clusters were all covered only at 170 s). 200 s is a cap: the run ends when the mission does
-    row = run_case("O-4", "truth", 200.0, str(tmp_path / "run"))
+    # L-2, 11 clusters: every cluster by ~49 s, exploration complete and home by ~105 s (docs/results/navigation.md;
+    # O-4's 6 took ~140 s). 200 s is a cap: the run ends when the mission does
+    row = run_case("L-2", "truth", 200.0, str(tmp_path / "run"))
     assert row["state"] == "DONE", row
-    assert row["targets_total"] == 6 and row["targets_covered"] == 6 and row["coverage_pct"] == 100.0
+    assert row["targets_total"] == 11 and row["targets_covered"] == 11 and row["coverage_pct"] == 100.0
     assert row["collisions"] == 0 and row["explored_area_m2"] > 100
     log = (tmp_path / "run" / "mission.log").read_text()
     assert "EXPLORING → RETURNING: exploration complete" in log and "SURFACING → DONE" in log
-    assert json.loads((tmp_path / "run" / "metrics.json").read_text())["covered"] == 6
+    assert json.loads((tmp_path / "run" / "metrics.json").read_text())["covered"] == 11
 
 
 def test_the_same_run_twice_gives_the_same_trajectory_and_metrics() -> None:

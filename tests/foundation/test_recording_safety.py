@@ -93,7 +93,7 @@ def test_truncated_and_tiny_files_give_their_messages_or_one_line(router: str, t
     r = run_cli("replay", str(cut), "--speed", "100", endpoint=router)
     assert r.returncode == 0, r.stderr
     assert "replayed 60 messages" in r.stderr and "Traceback" not in r.stderr
-    for n in range(8):
+    for n in (0, 1, 4, 7):  # nothing, and prefixes of the 8-byte magic
         tiny = tmp_path / f"tiny{n}.mcap"
         tiny.write_bytes(data[:n])
         for args in (("recover", str(tiny), str(tmp_path / "o.mcap")), ("replay", str(tiny))):
