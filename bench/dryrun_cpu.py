@@ -7,7 +7,8 @@ start, follow, the end-of-run recording check and report), the launcher (with th
 children (their cumulative user+system CPU time); prints CPU use per process as a share of one core and in ms
 of CPU per simulated second, and the whole command's CPU from the kernel's account of every descendant
 (getrusage of the waited children: what the per-process samples miss, e.g. a process's last second, is in it).
-Results go in docs/benchmarks.md."""
+Also the CPU time the hypervisor stole over the run (/proc/stat), which slows the loop without showing in any
+process's CPU. Results go in docs/benchmarks.md."""
 
 from __future__ import annotations
 
@@ -43,6 +44,14 @@ def procs() -> dict[int, tuple[int, str, float]]:
             name = cmd[i + 1].decode() if i + 1 < len(cmd) else ""
         out[int(d)] = (int(stat[1]), name, (int(stat[11]) + int(stat[12])) / TICK)
     return out
+
+
+def steal_s() -> float:
+    """CPU time the hypervisor gave other guests while this machine's vCPUs wanted it (/proc/stat's steal, all
+    CPUs, seconds): a virtual machine's share of a busy host, which slows every process without showing in their
+    own CPU times."""
+    fields = Path("/proc/stat").read_text().splitlines()[0].split()
+    return int(fields[8]) / TICK if len(fields) > 8 else 0.0
 
 
 def main() -> None:
@@ -87,13 +96,13 @@ def main() -> None:
             stop.wait(1.0)
 
     load0 = os.getloadavg()  # the machine is shared: the CPU per simulated second is the robust number
-    t0 = time.monotonic()
+    t0, st0 = time.monotonic(), steal_s()
     ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     th = threading.Thread(target=sample, daemon=True)
     th.start()
     stdout, _ = p.communicate()
     stop.set()
-    wall = time.monotonic() - t0
+    wall, stolen = time.monotonic() - t0, steal_s() - st0
     ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     total = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
     res = json.loads(stdout)
@@ -113,6 +122,9 @@ def main() -> None:
     print(f"  {'whole command (rusage)':<22} {100 * total / wall:5.1f} %  {1000 * total / sim_s:6.0f} ms")
     print(f"load average at the start: {' '.join(f'{v:.2f}' for v in load0)};"
           f" at the end: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    share = 100 * stolen / (wall * (os.cpu_count() or 1))
+    print(f"CPU stolen by the hypervisor over the run: {stolen:.1f} s ({share:.1f} % of the machine's CPU time;"
+          " above a few % the real-time factor is the host's, not the code's)")
 
 
 if __name__ == "__main__":
