@@ -230,9 +230,13 @@ class SimService(Service):
             self._clock_sent_ns = t
             self.publish("sim/clock", messages.SimClock(stamp_ns=t, wall_ns=time.time_ns(), speed=speed or 0.0))
         if frame:
-            if self._pre_nodes:
-                self.pre_frame(t)
+            # the pre-frame request goes out first and the frame renders while the vehicle and the sonar driver
+            # answer it (nothing they do reads the frame, and nothing steps meanwhile); the frame goes out after
+            # their answers, as before, so the mission still has the pose of t before the image of t
+            request = self.pre_frame_request(t) if self._pre_nodes else None
             rgb, depth = self.sim.render_rgb()
+            if request is not None:
+                self.pre_frame_wait(t, request)
             if self.cfg.truth_images:  # before camera/image, so a consumer pairing on its stamp has them
                 self.publish("sim/depth", depth_image(t, depth))
                 self.publish("sim/segmentation", segmentation_image(t, self.sim.render_segmentation(reuse_scene=True)))
@@ -278,19 +282,26 @@ class SimService(Service):
         self.publish("perception/latency", messages.Latency(stamp_ns=t, service=self.name, latency_ms=ms))
         self.count("truth_bev_frames")
 
-    def pre_frame(self, t: int) -> None:
+    def pre_frame_request(self, t: int) -> tuple[messages.SyncAck, float]:
         """Before the frame at t: tell the vehicle how many MAVLink packets the emulator has sent it, and the sonar
-        driver how many datagrams the Sonar 3D-15 emulator has sent it, and wait until the vehicle has taken its
-        packets and published its nav/pose of t (so the mission's step of t uses that pose) and the driver has
-        decoded its datagrams and published their sonar/points (so the mission fuses them before that step)."""
+        driver how many datagrams the Sonar 3D-15 emulator has sent it; pre_frame_wait then waits until the
+        vehicle has taken its packets and published its nav/pose of t (so the mission's step of t uses that pose)
+        and the driver has decoded its datagrams and published their sonar/points (so the mission fuses them
+        before that step). Returns (the request, when it was sent)."""
         emu = self.autopilot
         sent_sonar = self.sonar_emulator.sent if self.sonar_sync else -1  # type: ignore[union-attr]
         req = messages.SyncAck(node=self.name, stamp_ns=t, phase="request",
                                mavlink_packets=emu.packets_sent() if self.vehicle_sync else -1,  # type: ignore[union-attr]
                                boot_ns=emu.boot_ns if emu is not None else 0, sonar_datagrams=sent_sonar)
         self._sonar_sent = sent_sonar
-        since = sent = time.monotonic()
         self.publish("sim/sync", req)
+        return req, time.monotonic()
+
+    def pre_frame_wait(self, t: int, request: tuple[messages.SyncAck, float]) -> None:
+        """The wait for the answers to pre_frame_request's request (resent every 0.5 s, bounded by sync_timeout_s
+        from when it was first sent)."""
+        req, since = request
+        sent = since
         while not self._stop.is_set():
             waiting = [n for n, got in (("vehicle", self._pose_stamp), ("sonar_driver", self._sonar_stamp))
                        if n in self._pre_nodes and got < t]
@@ -343,7 +354,7 @@ class SimService(Service):
         if self._vehicle_packets is not None and not self._awaiting:
             self.take_vehicle_packets()
         if self._awaiting:
-            super().spin_once(0.02)  # the answers come in through the inbox and wake it at once (see pre_frame)
+            super().spin_once(0.02)  # the answers come in through the inbox and wake it at once (see pre_frame_wait)
             if self._awaiting and time.monotonic() - self._await_since > self.cfg.sync_timeout_s:
                 self.count("sync_timeouts")
                 if "vehicle" in self._awaiting and self.vehicle_sync:
