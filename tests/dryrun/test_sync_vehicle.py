@@ -1,13 +1,11 @@
-"""The vehicle's MAVLink path inside the synchronous barrier (docs/architecture.md, synchronous mode): the same
-synchronous dry run twice gives the same metrics and the same trajectory, and so does a run whose vehicle
-process is slowed down (an injected delay per frame, as on a loaded machine). Free-running, or with the
-vehicle outside the barrier, setpoints and telemetry land wherever the machine's speed puts them and two runs
-part within seconds.
-
-With the sonar on, its UDP path is inside the barrier too ("sonar_driver" in [sim].sync_nodes, [sonar].sync): the
-emulator shoots a fixed sim-time grid from the first step, each frame waits until the driver has decoded every
-datagram sent before it, and the mission fuses the driver's clouds in order at the frame's step, so the same run
-with a slowed driver gives the same sonar/points, nav/pose, setpoints and metrics."""
+"""The vehicle's MAVLink path and the sonar's UDP path inside the synchronous barrier (docs/architecture.md,
+synchronous mode: "vehicle" and "sonar_driver" in [sim].sync_nodes, [vehicle].sync, [sonar].sync). Each frame
+the vehicle answers with the pose of that frame; the Sonar 3D-15 emulator shoots a fixed sim-time grid from the
+first step, each frame waits until the driver has decoded every datagram sent before it, and the mission fuses
+the driver's clouds in order at the frame's step. So the same synchronous dry run again, with both the vehicle
+process and the sonar driver slowed down (injected delays, as on a loaded machine), gives the same metrics,
+sonar/points, setpoints and nav/pose. Free-running, or with either outside the barrier, setpoints, telemetry
+and clouds land wherever the machine's speed puts them and two runs part within seconds."""
 
 from __future__ import annotations
 
@@ -20,10 +18,6 @@ from aquabev.dryrun import DryRun, DryRunOptions
 from bus import codec
 from bus.mcap_read import iter_messages
 
-# No sonar (its runs are below); a short way home (4 s, then surfacing), so a run is about 19 s of simulated time
-# (~190 camera frames from the first step; 8 s home made it 23 s)
-LIGHT = {"sim": {"sonar_emulator": ""},
-         "mission": {"executor": {"returning_timeout_s": 4.0, "surfacing_timeout_s": 8.0}}}
 SLOW_VEHICLE = {"vehicle": {"inject_delay_s": 0.05}}
 # the sonar on (the profile's emulator and driver), a shorter mission: one of the slowest tests
 SONAR = {"mission": {"executor": {"returning_timeout_s": 5.0, "surfacing_timeout_s": 5.0}}}
@@ -39,10 +33,9 @@ def _merge(a: dict, b: dict) -> dict:
     return out
 
 
-def _dry_run(out: Path, extra: dict | None = None, sonar: bool = False, time_limit_s: float = 10.0) -> DryRun:
-    base = SONAR if sonar else LIGHT
+def _dry_run(out: Path, extra: dict | None = None, time_limit_s: float = 6.0) -> DryRun:
     return DryRun(DryRunOptions(world="L-1", frontend="truth", time_limit_s=time_limit_s, out_dir=out, quiet=True,
-                                isolated=True, sync=True, extra=_merge(base, extra or {})))
+                                isolated=True, sync=True, extra=_merge(SONAR, extra or {})))
 
 
 def _ports(run: DryRun) -> set[int]:
@@ -120,21 +113,24 @@ def _max_gap(a: dict, b: dict) -> float:
 
 
 @pytest.fixture(scope="module")
-def light(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict | BaseException]:
-    """The three runs of the vehicle tests at once: the first, the same again, the one with a slowed vehicle."""
-    d = tmp_path_factory.mktemp("sync-vehicle")
-    return _run_at_once({"first": {"out": d / "first"}, "again": {"out": d / "again"},
-                         "slow": {"out": d / "slow", "extra": SLOW_VEHICLE}})
+def sonar_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict | BaseException]:
+    """The two runs at once: the first, and the same run again with both the vehicle and the sonar driver slowed
+    (one run for both: a slowed run that equals the first is also the same run twice; the vehicle's three light
+    runs and the sonar's two took 49 + 24 s of the suite)."""
+    d = tmp_path_factory.mktemp("sync-sonar")
+    return _run_at_once({"first": {"out": d / "first"},
+                         "slow": {"out": d / "slow", "extra": _merge(SLOW_SONAR, SLOW_VEHICLE)}})
 
 
 @pytest.fixture(scope="module")
-def first(light: dict[str, dict | BaseException]) -> dict:
-    return _got(light, "first")
+def sonar_first(sonar_runs: dict[str, dict | BaseException]) -> dict:
+    return _got(sonar_runs, "first")
 
 
-def test_the_vehicle_answers_every_frame_with_the_pose_of_that_frame(first: dict) -> None:
+def test_the_vehicle_answers_every_frame_with_the_pose_of_that_frame(sonar_first: dict) -> None:
+    first = sonar_first
     assert first["metrics"]["state"] == "DONE", first["metrics"]
-    assert len(first["cams"]) > 150
+    assert len(first["cams"]) > 100  # ~11 s of simulated time
     # one nav/pose per camera frame, stamped with it (the mission's step of a frame uses that frame's pose); the
     # pose of a frame goes out before its image, so the stack may stop between the two: one pose past the last
     # recorded image is allowed
@@ -145,36 +141,6 @@ def test_the_vehicle_answers_every_frame_with_the_pose_of_that_frame(first: dict
     assert poses == cams[: len(poses)]
     assert len(poses) >= len(cams) - 1
     assert "no pre-frame answer" not in first["log"] and "did not come" not in first["log"]
-
-
-def test_the_same_synchronous_run_twice_is_the_same_run(first: dict, light: dict) -> None:
-    again = _got(light, "again")
-    assert again["metrics"] == first["metrics"]
-    assert _max_gap(again["truth"], first["truth"]) < 0.01
-    assert _max_gap(again["pose"], first["pose"]) < 0.01
-
-
-def test_a_slow_vehicle_process_changes_nothing(first: dict, light: dict) -> None:
-    slow = _got(light, "slow")
-    assert slow["metrics"] == first["metrics"]
-    assert _max_gap(slow["truth"], first["truth"]) < 0.01
-    assert _max_gap(slow["pose"], first["pose"]) < 0.01
-
-
-# --- the sonar inside the barrier -----------------------------------------------------------------------------
-
-
-@pytest.fixture(scope="module")
-def sonar_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict | BaseException]:
-    """The two runs of the sonar tests at once: the first, the one with a slowed driver."""
-    d = tmp_path_factory.mktemp("sync-sonar")
-    return _run_at_once({"first": {"out": d / "first", "sonar": True, "time_limit_s": 6.0},
-                         "slow": {"out": d / "slow-sonar", "extra": SLOW_SONAR, "sonar": True, "time_limit_s": 6.0}})
-
-
-@pytest.fixture(scope="module")
-def sonar_first(sonar_runs: dict[str, dict | BaseException]) -> dict:
-    return _got(sonar_runs, "first")
 
 
 def _sonar_checks(run: dict) -> None:
@@ -194,10 +160,11 @@ def test_the_sonar_driver_answers_every_frame_before_it(sonar_first: dict) -> No
     _sonar_checks(sonar_first)
 
 
-def test_a_slow_sonar_driver_changes_nothing(sonar_first: dict, sonar_runs: dict) -> None:
+def test_a_slow_vehicle_and_sonar_driver_change_nothing(sonar_first: dict, sonar_runs: dict) -> None:
     slow = _got(sonar_runs, "slow")
     _sonar_checks(slow)
     assert slow["metrics"] == sonar_first["metrics"]
+    assert _max_gap(slow["truth"], sonar_first["truth"]) < 0.01
     # the simulator steps on after the mission's end until the stack is stopped: compare the common part
     n = min(len(slow["clouds"]), len(sonar_first["clouds"]))
     assert n > 50
