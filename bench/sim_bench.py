@@ -3,10 +3,12 @@ steps per second, sonar rays per second, and the real-time factor with the camer
 5 Hz — of the simulator core alone and of the service (`python -m sim_shim --speed 0`) over a real router.
 
     PYTHONPATH=. .venv/bin/python bench/sim_bench.py [--world L-1] [--seconds 10]
-    PYTHONPATH=. .venv/bin/python bench/sim_bench.py --parts [--rounds 3] [--no-ardusub]
+    PYTHONPATH=. .venv/bin/python bench/sim_bench.py --parts [--rounds 3] [--no-ardusub] [--profile sim]
 
 `--parts`: only the CPU per simulated second of each part of a sim tick, in-process (docs/benchmarks.md,
-"Simulator profile").
+"Simulator profile"). With `--profile NAME` (e.g. `sim`, what a dry run flies) the simulator is the profile's
+`[sim]` table at its `[camera].tilt_deg`, and the camera part is the whole `render_rgb` (colour pass, the
+segmentation pass beside it where `[sim].jerlov` is set, the image formation), with its wall time a frame.
 
 Results are written down in docs/sim.md (not run by CI)."""
 
@@ -195,12 +197,19 @@ def tick_cpu(world: str, rounds: int = 3) -> None:
               f"{statistics.median(res[on]):6.0f} ms per simulated second (median of {rounds})")
 
 
-def parts(world: str, seconds: float, ardusub: bool = True) -> dict[str, float]:
+def parts(world: str, seconds: float, ardusub: bool = True, profile: str | None = None) -> dict[str, float]:
     """CPU time (all threads of this process, llvmpipe's included) per simulated second of each part of the
     service's tick, in-process and without the bus: the embedded ArduSub (armed, POSHOLD, its telemetry to an
     unused UDP port) and the physics step at the 100 Hz tick, and at the camera's 10 Hz the render
     (RGB+depth), the image formation, the JPEG encode and the coverage update, at the sonar's 5 Hz the ray
-    cast. The vehicle flies a slow arc from the world's start, so each run sees the same frames."""
+    cast. The vehicle flies a slow arc from the world's start, so each run sees the same frames.
+
+    With a profile: the simulator is its [sim] table (world replaced) at its [camera].tilt_deg, and the render
+    and image formation are one part, `camera`: Simulator.render_rgb as the service calls it (with [sim].jerlov,
+    the segmentation pass on its own thread beside the colour pass), also timed in wall time a frame."""
+    import msgspec
+
+    from aquabev import stack
     from bus.camera_msgs import image as camera_image
     from sim_shim import camera as cam_mod
     from sim_shim.ardusub.modes import POSHOLD
@@ -208,8 +217,13 @@ def parts(world: str, seconds: float, ardusub: bool = True) -> dict[str, float]:
     from sim_shim.service import camera_intrinsics
     from tests.conftest import free_port
 
-    cfg = SimConfig(world=world)
-    sim = Simulator(cfg, start_ns=0)
+    if profile is not None:
+        prof = stack.load(profile)
+        cfg = msgspec.structs.replace(prof.sim, world=world)
+        sim = Simulator(cfg, start_ns=0, camera_tilt_deg=prof.camera.tilt_deg)
+    else:
+        cfg = SimConfig(world=world)
+        sim = Simulator(cfg, start_ns=0)
     ap = EmbeddedArduSub(sim, [f"udpout:127.0.0.1:{free_port()}"]) if ardusub else None
     if ap is not None:
         ap.emulator.arm()
@@ -217,8 +231,10 @@ def parts(world: str, seconds: float, ardusub: bool = True) -> dict[str, float]:
     intr = camera_intrinsics(cfg)
     cam = sim.camera
     assert cam is not None
-    names = ("ardusub", "physics", "render", "form_image", "jpeg", "coverage", "sonar")
+    names = ("ardusub", "physics") + (("camera",) if profile else ("render", "form_image")) + (
+        "jpeg", "coverage", "sonar")
     cpu = dict.fromkeys(names, 0.0)
+    camera_wall, frames = 0.0, 0
     ticks = int(round(seconds * cfg.clock_rate_hz))
     tick_s = 1.0 / cfg.clock_rate_hz
     clock = time.process_time
@@ -235,22 +251,29 @@ def parts(world: str, seconds: float, ardusub: bool = True) -> dict[str, float]:
         cpu["ardusub"] += t1 - t0
         cpu["physics"] += t2 - t1
         if k % int(round(cfg.clock_rate_hz / cfg.camera_rate_hz)) == 0:
-            t0 = clock()
-            with sim.lock:
-                rgb, depth = cam.render(sim.data)
-            t1 = clock()
-            rng_m = cam.range_of(depth)
-            lamp = cam_mod.lamp_falloff(rng_m, 1.0 / cam.ray_scale) if cfg.lights else None
-            img = cam_mod.form_image(rgb, rng_m, sim.water, lamp, 0.01, sim.rng)
-            t2 = clock()
+            t0, w0 = clock(), time.perf_counter()
+            if profile:
+                img, _depth = sim.render_rgb()
+                t1 = clock()
+                cpu["camera"] += t1 - t0
+            else:
+                with sim.lock:
+                    rgb, depth = cam.render(sim.data)
+                t1 = clock()
+                rng_m = cam.range_of(depth)
+                lamp = cam_mod.lamp_falloff(rng_m, 1.0 / cam.ray_scale) if cfg.lights else None
+                img = cam_mod.form_image(rgb, rng_m, sim.water, lamp, 0.01, sim.rng)
+                formed = clock()
+                cpu["render"] += t1 - t0
+                cpu["form_image"] += formed - t1
+                t1 = formed
+            camera_wall, frames = camera_wall + time.perf_counter() - w0, frames + 1
             camera_image(img, sim.t_ns, intr, cfg.jpeg_quality, order="rgb")
-            t3 = clock()
+            t2 = clock()
             sim.update_coverage()
-            t4 = clock()
-            cpu["render"] += t1 - t0
-            cpu["form_image"] += t2 - t1
-            cpu["jpeg"] += t3 - t2
-            cpu["coverage"] += t4 - t3
+            t3 = clock()
+            cpu["jpeg"] += t2 - t1
+            cpu["coverage"] += t3 - t2
         if k % int(round(cfg.clock_rate_hz / cfg.sonar_rate_hz)) == 0:
             t0 = clock()
             sim.cast_sonar()
@@ -262,12 +285,14 @@ def parts(world: str, seconds: float, ardusub: bool = True) -> dict[str, float]:
     out = {k: v / seconds * 1e3 for k, v in cpu.items()}
     out["rest"] = total / seconds * 1e3 - sum(out.values())
     out["total"] = total / seconds * 1e3
+    out["camera wall ms a frame"] = camera_wall / max(frames, 1) * 1e3
     return out
 
 
-def print_parts(world: str, seconds: float, rounds: int, ardusub: bool = True) -> None:
-    runs = [parts(world, seconds, ardusub) for _ in range(rounds)]
-    print(f"sim tick parts, {world}, {seconds:g} s simulated, CPU ms per simulated second (median of {rounds}):")
+def print_parts(world: str, seconds: float, rounds: int, ardusub: bool = True, profile: str | None = None) -> None:
+    runs = [parts(world, seconds, ardusub, profile) for _ in range(rounds)]
+    print(f"sim tick parts, {world}{f', profile {profile}' if profile else ''}, {seconds:g} s simulated, CPU ms per"
+          f" simulated second (median of {rounds}):")
     for k in runs[0]:
         print(f"  {k:11s} {statistics.median(r[k] for r in runs):7.1f}")
 
@@ -280,9 +305,10 @@ def main() -> None:
     ap.add_argument("--parts", action="store_true", help="only the per-part CPU of a sim tick (in-process)")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--no-ardusub", action="store_true", help="--parts without the embedded ArduSub")
+    ap.add_argument("--profile", help="--parts with this profile's [sim] and camera tilt (e.g. sim: a dry run's)")
     a = ap.parse_args()
     if a.parts:
-        print_parts(a.world, a.seconds, a.rounds, not a.no_ardusub)
+        print_parts(a.world, a.seconds, a.rounds, not a.no_ardusub, a.profile)
         return
     core(a.world, a.seconds)
     if not a.no_service:
