@@ -192,15 +192,17 @@ def _pixel_grid(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     return grid
 
 
-def _caustic_pattern(shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
+def _caustic_waves(rng: np.random.Generator) -> list[tuple[float, float, float]]:
+    """The caustic net's three wavefronts: (direction, spatial frequency, phase) each."""
+    return [(rng.uniform(0, math.pi), rng.uniform(0.08, 0.2), rng.uniform(0, 2 * math.pi)) for _ in range(3)]
+
+
+def _caustic_pattern(shape: tuple[int, int], waves: list[tuple[float, float, float]]) -> np.ndarray:
     """A caustic net in image space (0..1): the product of two sets of crossed wavefronts, sharpened."""
     yy, xx = _pixel_grid(shape)
     acc = np.zeros(shape, np.float32)
     phase = np.empty(shape, np.float32)
-    for _ in range(3):
-        ang = rng.uniform(0, math.pi)
-        freq = rng.uniform(0.08, 0.2)
-        ph = rng.uniform(0, 2 * math.pi)
+    for ang, freq, ph in waves:
         # cos(freq · (x cos a + y sin a) + ph), float32, the same operations in the same order, into one buffer
         np.multiply(xx, math.cos(ang), out=phase)
         phase += yy * math.sin(ang)
@@ -210,16 +212,37 @@ def _caustic_pattern(shape: tuple[int, int], rng: np.random.Generator) -> np.nda
     return ((acc / 3.0 + 1.0) / 2.0) ** 4
 
 
-def _marine_snow(range_m: np.ndarray, app: Appearance, rng: np.random.Generator, fx: float) -> np.ndarray | None:
+@dataclass(frozen=True)
+class FrameDraws:
+    """Every random number `apply` takes for one frame, in the order it takes them: the caustic net's waves (with
+    caustics), the sensor noise's standard normals (H×W×3, with noise), the marine snow's flakes (row, column,
+    range each; None when none was drawn). Drawn by `frame_draws` ahead of the frame, or by `apply` itself."""
+    waves: list[tuple[float, float, float]] | None
+    normals: np.ndarray | None
+    flakes: tuple[np.ndarray, np.ndarray, np.ndarray] | None
+
+
+def frame_draws(app: Appearance, shape: tuple[int, int], rng: np.random.Generator) -> FrameDraws:
+    """apply's draws for a frame of `shape` (H, W) in this appearance, from rng, in apply's order: what depends on
+    the appearance alone (caustics on, noise on, the flake count's mean), never on the image, so they can be drawn
+    before the frame is rendered."""
+    h, w = shape
+    waves = _caustic_waves(rng) if app.caustics > 0 else None
+    normals = rng.standard_normal((h, w, 3)) if app.noise_std > 0 else None  # form_image's draw
+    n = rng.poisson(app.particles_per_mpx * h * w / 1e6)
+    flakes = (rng.integers(0, h, n), rng.integers(0, w, n), rng.uniform(0.3, 4.0, n)) if n else None
+    return FrameDraws(waves, normals, flakes)
+
+
+def _marine_snow(range_m: np.ndarray, app: Appearance, flakes: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+                 fx: float) -> np.ndarray | None:
     """The glow (0..1, float32 H×W) of the marine snow in front of the scene, None when no flake was drawn: each
     flake at a random range in front of the scene, lit like the water it floats in, its image diameter
     fx·size/range (sub-pixel flakes are points, softened by a 3×3 blur)."""
-    h, w = range_m.shape
-    n = rng.poisson(app.particles_per_mpx * h * w / 1e6)
-    if not n:
+    if flakes is None:
         return None
-    ys, xs = rng.integers(0, h, n), rng.integers(0, w, n)
-    r = rng.uniform(0.3, 4.0, n)
+    h, w = range_m.shape
+    ys, xs, r = flakes
     vis = r < np.where(np.isfinite(range_m[ys, xs]), range_m[ys, xs], np.inf)
     glow: np.ndarray = np.zeros((h, w), np.float32)
     bright = 0.35 + 0.65 * np.exp(-np.asarray(app.beta_d[1]) * r) * (1.0 if app.lamps else app.sun_gain)
@@ -234,13 +257,16 @@ def _marine_snow(range_m: np.ndarray, app: Appearance, rng: np.random.Generator,
 
 
 def apply(rgb: np.ndarray, range_m: np.ndarray, seg: np.ndarray, ray_cos: np.ndarray, app: Appearance,
-          rng: np.random.Generator, fx: float | None = None) -> np.ndarray:
+          rng: np.random.Generator, fx: float | None = None, draws: FrameDraws | None = None) -> np.ndarray:
     """In-air render (uint8 H×W×3), range along each ray (m, inf open water), segmentation (class ids) and the
     cosine of each ray to the optical axis → the underwater image (uint8) of this appearance, before JPEG.
     fx: the focal length in pixels, for the marine snow's image size (None: the image's width / 1.68, the
-    simulator's 80° horizontal field of view)."""
+    simulator's 80° horizontal field of view). draws: this frame's random numbers drawn already (frame_draws);
+    None: drawn from rng now, the same numbers in the same order."""
     h, w = rgb.shape[:2]
     fx = w / 1.678 if fx is None else fx
+    if draws is None:
+        draws = frame_draws(app, (h, w), rng)
     # One colour channel at a time on contiguous H×W planes: the same float32 operations in the same order as the
     # whole-image form (J = rgb · class gain; · light, clipped, truncated to uint8), so the same bytes, without
     # numpy's 3-element inner loops over a broadcast H×W×1 light or a boolean gather per class.
@@ -249,8 +275,8 @@ def apply(rgb: np.ndarray, range_m: np.ndarray, seg: np.ndarray, ray_cos: np.nda
     # daylight from above: rays looking down at the bed get less of it than the upper image, more with a high sun
     rows = np.linspace(1.0, 0.0, h, dtype=np.float32)[:, None]
     sun = app.sun_gain * (0.75 + 0.25 * rows * math.sin(math.radians(app.sun_elevation_deg)))  # H×1
-    if app.caustics > 0:
-        lit = 1.0 + app.caustics * (2.0 * _caustic_pattern((h, w), rng) - 0.5)
+    if draws.waves is not None:
+        lit = 1.0 + app.caustics * (2.0 * _caustic_pattern((h, w), draws.waves) - 0.5)
         sun = sun * np.where(seg == SEABED, lit, np.float32(1.0))  # H×W
     lamp = lamp_falloff(range_m, ray_cos) if app.lamps else None
     light = sun if lamp is None else np.clip(sun + lamp, 0.0, 2.0)
@@ -261,8 +287,9 @@ def apply(rgb: np.ndarray, range_m: np.ndarray, seg: np.ndarray, ray_cos: np.nda
         jc *= light
         np.clip(jc, 0, 255, out=jc)
         lit_rgb[..., c] = jc
-    img: np.ndarray = form_image(lit_rgb, range_m, app.water, None, app.noise_std, rng).astype(np.float32)
-    glow = _marine_snow(range_m, app, rng, fx)
+    img: np.ndarray = form_image(lit_rgb, range_m, app.water, None, app.noise_std, None,
+                                 normals=draws.normals).astype(np.float32)
+    glow = _marine_snow(range_m, app, draws.flakes, fx)
     if glow is not None:
         glow *= np.float32(255.0)
         for c, k in enumerate((0.9, 1.0, 1.0)):  # = img + 255 · glow · (0.9, 1, 1), a plane at a time

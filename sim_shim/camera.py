@@ -43,14 +43,17 @@ WATER_TYPES: dict[str, Water] = {
 
 
 def form_image(rgb: np.ndarray, range_m: np.ndarray, water: Water, lamp: np.ndarray | None = None,
-               noise_std: float = 0.0, rng: np.random.Generator | None = None) -> np.ndarray:
+               noise_std: float = 0.0, rng: np.random.Generator | None = None,
+               normals: np.ndarray | None = None) -> np.ndarray:
     """In-air render (uint8 H×W×3) and range along each ray (m, inf for open water) → underwater image uint8.
 
     float32 throughout, one colour channel at a time on contiguous H×W planes into preallocated buffers: the same
     operations in the same order on the same values as the whole-image form (J/255 · exp(−β_D·R) [· L] +
     B∞ · (1 − exp(−β_B·R)), plus float32 noise, clipped, ·255 + 0.5, truncated), so the same bytes, at a third of
     its cost: broadcasting a 3-vector over H×W×1 runs numpy's inner loops 3 elements at a time. The noise is
-    drawn as before (float64 normals, one per pixel and channel, from `rng`), so the random stream is unchanged."""
+    drawn as before (float64 normals, one per pixel and channel, from `rng`), so the random stream is unchanged;
+    `normals`: those draws made already (H×W×3 standard normals, as `rng.standard_normal` gives them), used
+    instead of drawing."""
     h, w = range_m.shape
     r = np.where(np.isfinite(range_m), range_m, 1e4).astype(np.float32)
     out = np.empty((h, w, 3), np.float32)
@@ -68,8 +71,9 @@ def form_image(rgb: np.ndarray, range_m: np.ndarray, water: Water, lamp: np.ndar
         np.subtract(np.float32(1.0), e, out=e)
         e *= np.float32(water.b_inf[c])  # backscatter
         np.add(jc, e, out=out[..., c])
-    if noise_std > 0 and rng is not None:
-        z = rng.standard_normal(out.shape)  # = rng.normal(0, noise_std): 0 + noise_std · z, the same draws
+    if noise_std > 0 and (rng is not None or normals is not None):
+        # = rng.normal(0, noise_std): 0 + noise_std · z, the same draws
+        z = rng.standard_normal(out.shape) if normals is None else normals * 1.0  # (a copy: not scaled in place)
         z *= noise_std
         out += z.astype(np.float32)
     np.clip(out, 0.0, 1.0, out=out)
@@ -100,11 +104,18 @@ class JerlovLook:
         rng = np.random.default_rng([seed, zlib.crc32(f"jerlov:{water_type}".encode())])
         self.appearance = look.sample(rng, camera_depth_m=camera_depth_m, only=[water_type])
 
+    def draws(self, shape: tuple[int, int], rng: np.random.Generator) -> object:
+        """Every random number `form` takes for one frame of this size, drawn now from rng, in form's order
+        (appearance.frame_draws): the simulator draws them on its segmentation thread while the colour renders."""
+        return self.look.frame_draws(self.appearance, shape, rng)
+
     def form(self, rgb: np.ndarray, range_m: np.ndarray, seg: np.ndarray, ray_cos: np.ndarray,
-             rng: np.random.Generator, fx: float) -> np.ndarray:
+             rng: np.random.Generator, fx: float, draws: object = None) -> np.ndarray:
         """In-air render, range along each ray (m, inf open water), segmentation, each ray's cosine to the optical
-        axis → the underwater image (uint8), as `aquabev sim dataset --appearance random` forms one."""
-        out: np.ndarray = self.look.apply(rgb, range_m, seg, ray_cos, self.appearance, rng, fx=fx)
+        axis → the underwater image (uint8), as `aquabev sim dataset --appearance random` forms one. draws: the
+        frame's random numbers drawn already (`draws`); None: drawn from rng here, the same numbers."""
+        out: np.ndarray = self.look.apply(rgb, range_m, seg, ray_cos, self.appearance, rng, fx=fx,
+                                          draws=draws)  # type: ignore[arg-type]
         return out
 
 

@@ -109,12 +109,18 @@ class Simulator:
         assert self.camera is not None, "simulator built with render=False"
         with self.lock:
             seg: np.ndarray | None = None
-            if self._seg_camera is not None and self._seg_pool is not None:  # the same instant, beside the colour
-                pending = self._seg_pool.submit(self._seg_camera.render_segmentation, self.data)
+            draws = None
+            if self._seg_camera is not None and self._seg_pool is not None and self.jerlov is not None:
+                # beside the colour pass: the same instant's segmentation, then the frame's random numbers (noise,
+                # caustics, snow), drawn from the simulator's generator in the order the image formation takes
+                # them; nothing else draws from it meanwhile (the sonar's cast comes after the frame)
+                look, shape = self.jerlov, (self.config.camera_height, self.config.camera_width)
+                pending = self._seg_pool.submit(lambda: (self._seg_camera.render_segmentation(self.data),  # type: ignore[union-attr]
+                                                         look.draws(shape, self.rng)))
                 try:
                     rgb, depth = self.camera.render(self.data)
                 finally:
-                    seg = pending.result()
+                    seg, draws = pending.result()
             else:
                 rgb, depth = self.camera.render(self.data)
                 if self.jerlov is not None:
@@ -122,7 +128,8 @@ class Simulator:
             self._frame_seg = seg
         rng_m = self.camera.range_of(depth)
         if self.jerlov is not None and seg is not None:  # [sim] jerlov: the datasets' appearance model
-            return self.jerlov.form(rgb, rng_m, seg, 1.0 / self.camera.ray_scale, self.rng, self.camera.fx), depth
+            return self.jerlov.form(rgb, rng_m, seg, 1.0 / self.camera.ray_scale, self.rng, self.camera.fx,
+                                    draws=draws), depth
         lamp = cam_mod.lamp_falloff(rng_m, 1.0 / self.camera.ray_scale) if self.config.lights else None
         return cam_mod.form_image(rgb, rng_m, self.water, lamp, 0.01, self.rng), depth
 

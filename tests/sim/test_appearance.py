@@ -148,8 +148,10 @@ def _whole_image_apply(rgb: np.ndarray, range_m: np.ndarray, seg: np.ndarray, ra
     light = np.clip(sun + lamp_falloff(range_m, ray_cos)[..., None], 0.0, 2.0)
     j = np.clip(j * light, 0, 255).astype(np.uint8)
     img = form_image(j, range_m, app.water, None, app.noise_std, rng).astype(np.float32)
-    glow = look._marine_snow(range_m, app, rng, fx)  # (not rewritten: drawn and blurred as it always was)
-    assert glow is not None
+    n = rng.poisson(app.particles_per_mpx * h * w / 1e6)
+    flakes = (rng.integers(0, h, n), rng.integers(0, w, n), rng.uniform(0.3, 4.0, n))
+    glow = look._marine_snow(range_m, app, flakes, fx)  # (not rewritten: drawn as it always was)
+    assert n and glow is not None
     img = img + 255.0 * glow[..., None] * np.asarray([0.9, 1.0, 1.0], np.float32)
     return np.clip(cv2.GaussianBlur(img, (0, 0), app.blur_px) + 0.5, 0, 255).astype(np.uint8)
 
