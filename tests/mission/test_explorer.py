@@ -365,3 +365,21 @@ def test_a_vehicle_inside_its_own_choke_still_finds_the_frontier() -> None:
     x.request_decision("test", r.t)
     assert x.waypoint is not None and x.waypoint.source == "frontier" and not x.exploration_done
     assert not x.chokes.any() and x.empty_decisions == 0
+
+
+def test_the_clearance_is_reused_while_the_obstacles_stay_and_redone_when_they_change() -> None:
+    from mission.grid import clearance
+
+    rig = Rig()
+    x = rig.x
+    x.maps.structure[60:64, 120:124] = 1.0  # a structure on the map
+    clr1, free1 = x.free_space()
+    reused = x.clearance_reused
+    clr2, free2 = x.free_space()  # nothing changed: the same array, not a new transform
+    assert x.clearance_reused == reused + 1 and clr2 is clr1 and np.array_equal(free1, free2)
+    assert not clr1.flags.writeable  # shared between the steps that reuse it
+    x.maps.structure[100:104, 80:84] = 1.0  # another one: the clearance is redone, and right
+    clr3, _ = x.free_space()
+    assert x.clearance_reused == reused + 1 and clr3 is not clr1
+    assert np.array_equal(clr3, clearance(x.maps.obstacles(), x.maps.spec.cell))
+    assert clr3[101, 81] == 0.0 and clr1[101, 81] > 1.0
