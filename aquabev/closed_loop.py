@@ -278,7 +278,8 @@ class ClosedLoop:
             x.on_pose(t, pose, vel, t)
         if self._due("vehicle", 10.0):
             x.on_vehicle(self._vehicle_state(), t)
-        if self._due("camera", cfg.camera_rate_hz):
+        frame = self._due("camera", cfg.camera_rate_hz)
+        if frame:
             rgb, depth = sim.render_rgb()
             sim.update_coverage()
             x.on_bev(t, self.front.fields(t, rgb, depth), t)
@@ -288,6 +289,8 @@ class ClosedLoop:
             img = sim.cast_sonar()
             pts = to_points(img.ranges, img.scale_m, math.degrees(img.fov_h_rad), math.degrees(img.fov_v_rad))
             x.on_sonar(t, pts[:, :3].astype(np.float64))
+        if frame:  # the next frame's random numbers, drawn ahead on the simulator's thread while this one runs
+            sim.prefetch_frame_draws()
         if self._due("truth", cfg.truth_rate_hz):
             x.on_truth(sim.truth())
         if self._due("targets", self.cfg.maps.publish_hz):

@@ -252,6 +252,8 @@ class SimService(Service):
             self.sim.cast_sonar()
         if self.sonar_emulator is not None:
             self.sonar_emulator.step(t)  # sends the newest cast when a shot is due and acoustics are on
+        if frame:  # while the frame's consumers work: the next frame's random numbers, drawn ahead (exactly)
+            self.sim.prefetch_frame_draws()
         if self._due("truth", self.cfg.truth_rate_hz):
             self.publish("sim/truth", self.sim.truth())
         if speed > 0:

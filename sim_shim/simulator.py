@@ -8,7 +8,8 @@ whoever flies it: the embedded ArduSub emulator, a test, or a trajectory.
 from __future__ import annotations
 
 import threading
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Any
 
 import numpy as np
 
@@ -71,6 +72,8 @@ class Simulator:
             self._seg_camera = self._seg_pool.submit(cam_mod.Camera, self.model, "rov_cam", config.camera_width,
                                                      config.camera_height).result()
         self._frame_seg: np.ndarray | None = None  # the segmentation of the last render_rgb, while it is current
+        self.prefetch_used = 0  # frames whose random numbers were drawn ahead (for the tests and benchmarks)
+        self._prefetch: Future[tuple[dict[str, Any], object, dict[str, Any]]] | None = None  # prefetch_frame_draws
         self.sonar = sonar_rays.SonarRayProvider(config.sonar_mode)
         self.cam_id = self.model.camera("rov_cam").id
         self.sonar_site = self.model.site("rov_sonar").id
@@ -109,14 +112,14 @@ class Simulator:
         assert self.camera is not None, "simulator built with render=False"
         with self.lock:
             seg: np.ndarray | None = None
-            draws = None
+            draws = self._prefetched_draws()
             if self._seg_camera is not None and self._seg_pool is not None and self.jerlov is not None:
-                # beside the colour pass: the same instant's segmentation, then the frame's random numbers (noise,
-                # caustics, snow), drawn from the simulator's generator in the order the image formation takes
-                # them; nothing else draws from it meanwhile (the sonar's cast comes after the frame)
-                look, shape = self.jerlov, (self.config.camera_height, self.config.camera_width)
+                # beside the colour pass: the same instant's segmentation, then (unless drawn ahead) the frame's
+                # random numbers (noise, caustics, snow), from the simulator's generator in the order the image
+                # formation takes them; nothing else draws from it meanwhile (the sonar's cast comes after)
+                look, shape, ahead = self.jerlov, (self.config.camera_height, self.config.camera_width), draws
                 pending = self._seg_pool.submit(lambda: (self._seg_camera.render_segmentation(self.data),  # type: ignore[union-attr]
-                                                         look.draws(shape, self.rng)))
+                                                         ahead if ahead is not None else look.draws(shape, self.rng)))
                 try:
                     rgb, depth = self.camera.render(self.data)
                 finally:
@@ -132,6 +135,37 @@ class Simulator:
                                     draws=draws), depth
         lamp = cam_mod.lamp_falloff(rng_m, 1.0 / self.camera.ray_scale) if self.config.lights else None
         return cam_mod.form_image(rgb, rng_m, self.water, lamp, 0.01, self.rng), depth
+
+    def prefetch_frame_draws(self) -> None:
+        """[sim] jerlov: draw the next frame's random numbers now, on the segmentation thread, from a copy of the
+        simulator's generator (the service calls this after a frame's tick, while it waits for the frame's
+        consumers). The next render_rgb uses them only if the generator is still in the state they were drawn
+        from, and then moves it on to where they end: whatever draws from it first (a sonar cast between two
+        frames) simply makes the prefetch unused, and every number is the one drawn without it."""
+        if self._seg_pool is None or self.jerlov is None or self._prefetch is not None:
+            return
+        look, shape = self.jerlov, (self.config.camera_height, self.config.camera_width)
+        start = self.rng.bit_generator.state
+
+        def ahead() -> tuple[dict[str, Any], object, dict[str, Any]]:
+            g = np.random.Generator(type(self.rng.bit_generator)())
+            g.bit_generator.state = start
+            return start, look.draws(shape, g), g.bit_generator.state
+
+        self._prefetch = self._seg_pool.submit(ahead)
+
+    def _prefetched_draws(self) -> object:
+        """The prefetch's draws if the generator has not moved since they were drawn (it is then moved to their
+        end), else None."""
+        pending, self._prefetch = self._prefetch, None
+        if pending is None:
+            return None
+        start, draws, end = pending.result()
+        if self.rng.bit_generator.state != start:
+            return None
+        self.rng.bit_generator.state = end
+        self.prefetch_used += 1
+        return draws
 
     def render_in_air(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(in-air RGB uint8, range along each ray in m with inf for open water, each ray's cosine to the optical

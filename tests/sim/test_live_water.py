@@ -77,6 +77,35 @@ def test_the_segmentation_rendered_beside_the_colour_pass_is_the_colour_cameras(
     assert not any(t.name.startswith("sim-segmentation") for t in threading.enumerate())
 
 
+def test_frames_drawn_ahead_are_the_frames_drawn_in_turn() -> None:
+    # the same simulator twice, the same steps; one draws each next frame's random numbers ahead after every frame
+    # (as the service does), one never. Sonar casts come after every other frame (before the prefetch, as in the
+    # service's tick) and once after a prefetch, which must then go unused: every image and range image is the same
+    def run(ahead: bool) -> tuple[list[np.ndarray], int]:
+        sim = Simulator(SimConfig(world="L-1", jerlov="3C"), camera_tilt_deg=30.0)
+        out: list[np.ndarray] = []
+        try:
+            sim.command = np.array([0.4, 0.0, 0.0, 0.0, 0.0, 0.2])
+            for k in range(12):
+                for _ in range(10):
+                    sim.step(0.01)
+                out.append(sim.render_rgb()[0])
+                if k % 2 == 0:
+                    out.append(sim.cast_sonar().ranges)
+                if ahead:
+                    sim.prefetch_frame_draws()
+                if k == 5:
+                    out.append(sim.cast_sonar().ranges)  # between the prefetch and its frame
+            return out, sim.prefetch_used
+        finally:
+            sim.close()
+
+    ahead, used = run(True)
+    in_turn, unused = run(False)
+    assert used == 10 and unused == 0  # frames 1..11 but frame 6, whose prefetch the cast overtook
+    assert len(ahead) == len(in_turn) and all(np.array_equal(a, b) for a, b in zip(ahead, in_turn, strict=True))
+
+
 def test_the_look_is_seeded() -> None:
     a, sa = _frame(SimConfig(world="L-1", jerlov="5C", seed=3))
     b, sb = _frame(SimConfig(world="L-1", jerlov="5C", seed=3))
