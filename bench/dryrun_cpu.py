@@ -59,8 +59,10 @@ def main() -> None:
     ap.add_argument("--time-limit", type=float, default=90)
     ap.add_argument("--speed", type=float, default=1.0)
     ap.add_argument("--world", default="L-1")
+    ap.add_argument("--out", type=Path, help="the dry run's folder (default: a new temporary one); its recording"
+                                             " is what bench/frame_timeline.py reads")
     args = ap.parse_args()
-    out = Path(tempfile.mkdtemp()) / "run"
+    out = args.out if args.out is not None else Path(tempfile.mkdtemp()) / "run"
     cmd = [
         sys.executable,
         "-m",
@@ -122,6 +124,7 @@ def main() -> None:
     print(f"  {'whole command (rusage)':<22} {100 * total / wall:5.1f} %  {1000 * total / sim_s:6.0f} ms")
     print(f"load average at the start: {' '.join(f'{v:.2f}' for v in load0)};"
           f" at the end: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    print(f"the run: {out}")
     share = 100 * stolen / (wall * (os.cpu_count() or 1))
     print(f"CPU stolen by the hypervisor over the run: {stolen:.1f} s ({share:.1f} % of the machine's CPU time;"
           " above a few % the real-time factor is the host's, not the code's)")
