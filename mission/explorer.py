@@ -196,9 +196,9 @@ class Explorer:
         self.flown = np.zeros((self.maps.spec.nx, self.maps.spec.ny), dtype=np.uint8)
         self.home_by_trail = False
         # free_space's last (obstacles, clearance): the distance transform is redone only when the obstacle cells
-        # changed (most control steps, the map's thresholded cells are those of the step before)
+        # changed (often the map's thresholded cells are those of the call before: 181 reuses in a 60 s L-1 run)
         self._clearance_of: tuple[np.ndarray, np.ndarray] | None = None
-        self.clearance_reused = 0  # control steps that reused it (for the benchmarks)
+        self.clearance_reused = 0  # calls that reused it
         # Chokes: where the vehicle parked, the stretch of its way ahead, impassable to the grid planner from then
         # on (the grid's inflation passed a gap that no arc of MDDP could; planned again, the same path came back
         # and the vehicle parked there again: 24 times at one gap of K-2, 3 times on one way home of L-1)
@@ -351,7 +351,7 @@ class Explorer:
         if self.home_by_trail:
             obstacles = obstacles & ~self.trail_corridor()
         last = self._clearance_of
-        if last is not None and last[0].shape == obstacles.shape and np.array_equal(last[0], obstacles):
+        if last is not None and np.array_equal(last[0], obstacles):
             clr = last[1]
             self.clearance_reused += 1
         else:
