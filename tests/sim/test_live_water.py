@@ -56,6 +56,10 @@ def test_the_segmentation_rendered_beside_the_colour_pass_is_the_colour_cameras(
     # [sim] jerlov: a second camera on a thread of its own renders the segmentation while the colour pass renders;
     # along a flown arc (roll and pitch from the thrusters, culling at every frame) it equals a segmentation pass of
     # the colour camera's own scene, and the model's geom groups (the culling's) are as they were
+    def seg_threads() -> set[threading.Thread]:  # (other tests' simulators may have theirs)
+        return {t for t in threading.enumerate() if t.name.startswith("sim-segmentation")}
+
+    before = seg_threads()
     sim = Simulator(SimConfig(world="O-2", jerlov="1C"), camera_tilt_deg=30.0)
     try:
         groups = sim.model.geom_group.copy()
@@ -71,10 +75,11 @@ def test_the_segmentation_rendered_beside_the_colour_pass_is_the_colour_cameras(
             classes |= set(np.unique(own).tolist())
         assert {0, 1, 2} <= classes
         assert np.array_equal(sim.model.geom_group, groups)
-        assert any(t.name.startswith("sim-segmentation") for t in threading.enumerate())
+        ours = seg_threads() - before
+        assert len(ours) == 1
     finally:
         sim.close()
-    assert not any(t.name.startswith("sim-segmentation") for t in threading.enumerate())
+    assert not ours & seg_threads()  # its thread ended with it
 
 
 def test_frames_drawn_ahead_are_the_frames_drawn_in_turn() -> None:
