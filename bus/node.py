@@ -109,12 +109,17 @@ class Node:
 
 
 def stop_on_signals(stop: Callable[[], None]) -> None:
-    """SIGINT and SIGTERM call stop() (main thread only: elsewhere Python cannot set handlers)."""
+    """SIGINT and SIGTERM call stop() (main thread only: elsewhere Python cannot set handlers).
+
+    From a thread of its own, not from the handler: a handler runs on the main thread between two bytecodes of
+    whatever it interrupted, and stop() takes locks (a service's inbox queue, its stop event) that the
+    interrupted code may be holding at that moment; called from the handler it would then wait for itself
+    forever (a simulator stopped by SIGINT hung that way until it was killed)."""
     if threading.current_thread() is not threading.main_thread():
         return
 
     def handler(_signum: int, _frame: Any) -> None:
-        stop()
+        threading.Thread(target=stop, name="stop-on-signal", daemon=True).start()
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)

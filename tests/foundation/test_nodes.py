@@ -208,3 +208,32 @@ def test_every_node_main_is_three_lines_through_bus_node_and_known_to_the_launch
     assert set(found) >= {"vehicle", "mission", "perception", "sim_shim", "sonar_driver"}, found
     for module, target in found.items():
         assert graph.NODES[module] == target, module
+
+
+def test_a_stop_signal_never_waits_for_a_lock_the_interrupted_code_holds() -> None:
+    # A handler runs on the main thread between two bytecodes of whatever it interrupted; a service's stop() takes
+    # its inbox queue's lock. Here the main thread holds the lock stop() needs when the signal lands: stop() must
+    # run once the lock is free, not inside the handler (where it would wait for its own thread, for ever)
+    import signal
+
+    from bus.node import stop_on_signals
+
+    held = threading.Lock()
+    outcome: list[bool] = []
+
+    def stop() -> None:
+        got = held.acquire(timeout=2.0)  # inside the handler this could never succeed
+        outcome.append(got)
+        if got:
+            held.release()
+
+    saved = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    try:
+        stop_on_signals(stop)
+        with held:
+            signal.raise_signal(signal.SIGINT)  # the handler runs here, on this thread, and returns at once
+            assert outcome == []
+        assert wait_for(lambda: outcome, 10) and outcome == [True]
+    finally:
+        signal.signal(signal.SIGINT, saved[0])
+        signal.signal(signal.SIGTERM, saved[1])
