@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import threading
+import time
 
 from tests.conftest import REPO, child_env, wait_for
 from tests.peers.samples import samples
@@ -69,8 +70,14 @@ def test_a_callback_that_answers_after_close_publishes_nothing_and_raises_nothin
     a, b = bus_client(), bus_client()
     got: list = []
     b.subscribe("sim/sync", lambda _t, m, _r: got.append(m))
-    a.publish("sim/sync", messages.SyncAck(node="test", stamp_ns=1))
-    assert wait_for(lambda: got, 10)
+
+    def sent_and_got() -> bool:  # again until it comes: b's subscription takes a moment to reach the router
+        a.publish("sim/sync", messages.SyncAck(node="test", stamp_ns=1))
+        return bool(got)
+
+    assert wait_for(sent_and_got, 10)
     a.close()
     a.publish("sim/sync", messages.SyncAck(node="test", stamp_ns=2))  # a new topic's publisher included
     a.publish("sim/clock", messages.SimClock(stamp_ns=2, wall_ns=2))
+    time.sleep(1.0)  # what a live publisher would have delivered by now
+    assert got and all(m.stamp_ns == 1 for m in got)
