@@ -156,6 +156,26 @@ def interleaved(
     return {"ref_round_medians_ms": per["ref"], **out}, ratios
 
 
+LATENCY_TARGET_MS = 5.0  # issue 17: median on 2 threads
+DA_RATIO_TARGET = 40.0  # issue 17: at least this much faster than Depth Anything V2 Small at the same input size
+
+
+def targets(res: dict) -> dict:
+    """Issue 17's two inference targets, as docs/perception.md reads them: the median latency of the whole
+    contract (the camera frame in, logits out), and the ratio to Depth Anything V2 Small given the same camera
+    frame (the size both graphs take as input: ours reduces it to its 160×90 in its first layer, Depth Anything
+    cuts it into 14-px patches in its). The ratio at our network's internal size is reported beside it."""
+    out: dict = {"median_ms": res["onnxruntime"]["median_ms"], "latency_target_ms": LATENCY_TARGET_MS}
+    out["latency_met"] = out["median_ms"] <= LATENCY_TARGET_MS
+    ratios = (res.get("depth_anything_v2_small") or {}).get("ratio_over_onnxruntime") or {}
+    if "onnxruntime_camera" in ratios:
+        out["depth_anything_ratio_at_the_camera_frame"] = ratios["onnxruntime_camera"]
+        out["depth_anything_ratio_at_the_internal_size"] = ratios.get("onnxruntime_net_input")
+        out["ratio_target"] = DA_RATIO_TARGET
+        out["ratio_met"] = ratios["onnxruntime_camera"] >= DA_RATIO_TARGET
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", type=Path, default=REPO / "perception/models/aquabev_nav.onnx")
@@ -270,6 +290,7 @@ def main() -> int:
     for k in ("pytorch_eager", "depth_net_onnxruntime", "depth_front_end_total"):
         if k in res:
             res[f"ratio_{k}_over_onnxruntime"] = res[k]["median_ms"] / base  # type: ignore[index]
+    res["targets"] = targets(res)
     print(json.dumps(res, indent=1))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -96,7 +97,7 @@ def labels_at(
 
 
 def build(
-    path: Path,
+    paths: Path | list[Path],
     out: Path,
     window_s: float = WINDOW_S,
     stride: int = 1,
@@ -105,11 +106,17 @@ def build(
     clearance_m: float = se.CLEARANCE_M,
     carve_m: float = se.CARVE_M,
 ) -> dict[str, Any]:
-    """Write the dataset for recording `path` under `out` (created; must be empty if it exists); the manifest."""
+    """Write the dataset of one or more recordings under `out` (created; must be empty if it exists); the
+    manifest. Each recording is a world of its own (`world_names`), its last `val_fraction` that world's val
+    split; the recordings must share the camera (size, intrinsics, tilt)."""
     import cv2
 
-    if not path.is_file():
-        raise SonarLabelError(f"{path}: no such recording")
+    paths = [paths] if isinstance(paths, Path) else list(paths)
+    if not paths:
+        raise SonarLabelError("no recording given")
+    for path in paths:
+        if not path.is_file():
+            raise SonarLabelError(f"{path}: no such recording")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise SonarLabelError(f"--out: {out} exists and is not an empty folder")
     if not (window_s > 0 and math.isfinite(window_s)):
@@ -118,62 +125,73 @@ def build(
         raise SonarLabelError(f"--stride {stride}: must be >= 1")
     if not 0.0 <= val_fraction < 1.0:
         raise SonarLabelError(f"--val-fraction {val_fraction}: expected 0 <= F < 1")
-    try:
-        rec = se.read(path, grid=grid, need_bev=False)
-    except se.SonarEvalError as e:
-        raise SonarLabelError(str(e)) from None
-    sonar = _sonar_frames(rec, clearance_m)
-    stamps = sorted(rec.images)[::stride]
-    name = path.stem
-    val_from = stamps[0] + (1.0 - val_fraction) * (stamps[-1] - stamps[0]) if stamps else 0
-    worlds = {"train": name, "val": f"{name}-val"}
     entries: list[dict[str, Any]] = []
     files: list[str] = []
-    shape_hw: tuple[int, int] | None = None
+    splits: dict[str, list[str]] = {"train": [], "val": [], "test": []}
+    cam: dict[str, Any] | None = None
+    created = not out.exists()
     try:
         out.mkdir(parents=True, exist_ok=True)
-        for stamp in stamps:
-            lab = labels_at(rec, sonar, stamp, grid, window_s, carve_m)
-            if lab is None:
-                continue
-            jpeg = rec.images[stamp]
-            img = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
-            if img is None:
-                continue  # a damaged frame is skipped
-            shape_hw = img.shape[:2]
-            world = worlds["val"] if val_fraction > 0 and stamp >= val_from else worlds["train"]
-            index = len(entries)
-            (out / world).mkdir(exist_ok=True)
-            stem = f"{world}/{index:06d}"
-            names = {"rgb": f"{stem}.jpg", "depth": f"{stem}_depth.npy", "labels": f"{stem}_labels.npz"}
-            (out / names["rgb"]).write_bytes(jpeg)
-            np.save(out / names["depth"], np.zeros(img.shape[:2], np.float32))
-            np.savez_compressed(out / names["labels"], **lab)  # type: ignore[arg-type]
-            pose = rec.poses.at(stamp)
-            assert pose is not None  # labels_at found one
-            roll, pitch = se._attitude(rec, stamp)
-            entries.append(
-                {
-                    "world": world,
-                    "traj": 0,
-                    "index": index,
-                    "stamp_ns": int(stamp),
-                    **names,
-                    "pose": {
-                        "position": [float(pose.x), float(pose.y), float(pose.z)],
-                        "yaw": float(pose.yaw),
-                        "orientation": [float(x) for x in frames.quat_from_euler(roll, pitch, pose.yaw)],
-                    },
-                }
-            )
-            files += list(names.values())
-        if not entries:
-            raise SonarLabelError(f"{path}: no camera frame has a pose and a sonar frame within {window_s:g} s")
-        cam = {**_camera(rec, shape_hw), "tilt_deg": recorded_tilt(rec)}
+        for path, name in zip(paths, world_names(paths), strict=True):
+            try:
+                rec = se.read(path, grid=grid, need_bev=False)
+            except se.SonarEvalError as e:
+                raise SonarLabelError(str(e)) from None
+            sonar = _sonar_frames(rec, clearance_m)
+            stamps = sorted(rec.images)[::stride]
+            val_from = stamps[0] + (1.0 - val_fraction) * (stamps[-1] - stamps[0]) if stamps else 0
+            worlds = {"train": name, "val": f"{name}-val"}
+            shape_hw: tuple[int, int] | None = None
+            before = len(entries)
+            for stamp in stamps:
+                lab = labels_at(rec, sonar, stamp, grid, window_s, carve_m)
+                if lab is None:
+                    continue
+                jpeg = rec.images[stamp]
+                img = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+                if img is None:
+                    continue  # a damaged frame is skipped
+                shape_hw = img.shape[:2]
+                world = worlds["val"] if val_fraction > 0 and stamp >= val_from else worlds["train"]
+                index = len(entries)
+                (out / world).mkdir(exist_ok=True)
+                stem = f"{world}/{index:06d}"
+                names = {"rgb": f"{stem}.jpg", "depth": f"{stem}_depth.npy", "labels": f"{stem}_labels.npz"}
+                (out / names["rgb"]).write_bytes(jpeg)
+                np.save(out / names["depth"], np.zeros(img.shape[:2], np.float32))
+                np.savez_compressed(out / names["labels"], **lab)  # type: ignore[arg-type]
+                pose = rec.poses.at(stamp)
+                assert pose is not None  # labels_at found one
+                roll, pitch = se._attitude(rec, stamp)
+                entries.append(
+                    {
+                        "world": world,
+                        "traj": 0,
+                        "index": index,
+                        "stamp_ns": int(stamp),
+                        **names,
+                        "pose": {
+                            "position": [float(pose.x), float(pose.y), float(pose.z)],
+                            "yaw": float(pose.yaw),
+                            "orientation": [float(x) for x in frames.quat_from_euler(roll, pitch, pose.yaw)],
+                        },
+                    }
+                )
+                files += list(names.values())
+            if len(entries) == before:
+                raise SonarLabelError(f"{path}: no camera frame has a pose and a sonar frame within {window_s:g} s")
+            this = {**_camera(rec, shape_hw), "tilt_deg": recorded_tilt(rec)}
+            if cam is not None and this != cam:
+                raise SonarLabelError(f"{path}: another camera than {paths[0]}'s ({this} against {cam}): one dataset "
+                                      "holds one camera")
+            cam = this
+            present = {e["world"] for e in entries[before:]}
+            splits["train"] += [worlds["train"]] if worlds["train"] in present else []
+            splits["val"] += [worlds["val"]] if worlds["val"] in present else []
         man = {
             "version": 1,
             "grid": asdict(grid),
-            "appearance": {"mode": "recorded", "recording": str(path)},
+            "appearance": {"mode": "recorded", "recording": str(paths[0]), "recordings": [str(p) for p in paths]},
             "labels": {
                 "source": "sonar",
                 "fields": list(LABEL_FIELDS),
@@ -184,14 +202,32 @@ def build(
                 "depth": "none (zeros)",
             },
             "camera": cam,
-            "splits": {"train": [worlds["train"]], "val": [worlds["val"]] if val_fraction > 0 else [], "test": []},
+            "splits": splits,
             "frames": entries,
             "files": sorted(files + ["manifest.json"]),
         }
         (out / "manifest.json").write_text(json.dumps(man, indent=1))
     except OSError as e:
         raise SonarLabelError(f"{out}: cannot write: {e.strerror or e}") from None
+    except SonarLabelError:
+        if created:  # a recording that cannot be used leaves no half-written dataset behind (only what we made)
+            shutil.rmtree(out, ignore_errors=True)
+        raise
     return man
+
+
+def world_names(paths: list[Path]) -> list[str]:
+    """A world name per recording: its file's stem; for a dry run's `recording.mcap` (or a stem two recordings
+    share), its folder's name and the stem; a number on what still repeats."""
+    stems = [p.stem for p in paths]
+    names = [f"{p.parent.name}-{p.stem}" if p.stem == "recording" or stems.count(p.stem) > 1 else p.stem
+             for p in paths]
+    seen: dict[str, int] = {}
+    out = []
+    for n in names:
+        seen[n] = seen.get(n, 0) + 1
+        out.append(n if names.count(n) == 1 else f"{n}-{seen[n]}")
+    return out
 
 
 def recorded_tilt(rec: se.Recording) -> float:

@@ -1,4 +1,4 @@
-"""`aquabev dataset from-recording REC.mcap --out DIR`: a training dataset labelled by the recorded sonar
+"""`aquabev dataset from-recording REC.mcap [REC.mcap ...] --out DIR`: a training dataset labelled by the recorded sonar
 (perception/sonar_labels.py). `aquabev dataset rectify SRC DST`: a tilted camera's dataset resampled onto the
 level virtual camera (perception/camera_fit.py, the model's contract: docs/perception.md "aquabev-v2")."""
 
@@ -21,9 +21,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="label every camera frame of a recording with the sonar returns accumulated along its poses",
         description="Accumulates sonar/points along nav/pose into structure and observability labels for each "
         "camera/image frame, in the format `aquabev sim dataset` writes and `aquabev train` reads "
-        "(perception/sonar_labels.py). Target labels are zeros; depth is zeros.",
+        "(perception/sonar_labels.py). Target labels are zeros; depth is zeros. Several recordings (of one "
+        "camera) make one dataset, a world per recording.",
     )
-    r.add_argument("recording", type=Path, help="the recording (MCAP) with camera/image, sonar/points, nav/pose")
+    r.add_argument("recording", type=Path, nargs="+",
+                   help="the recording(s) (MCAP) with camera/image, sonar/points, nav/pose")
     r.add_argument("--out", type=Path, required=True, help="output folder (created; must be empty if it exists)")
     r.add_argument(
         "--window",
@@ -62,7 +64,9 @@ def cmd_from_recording(args: argparse.Namespace) -> int:
         man = sonar_labels.build(args.recording, args.out, args.window, args.stride, args.val_fraction)
     except sonar_labels.SonarLabelError as e:
         raise UsageError(str(e)) from None
-    print(f"{len(man['frames'])} frames labelled from the sonar in {args.out}")
+    n = len(args.recording)
+    print(f"{len(man['frames'])} frames labelled from the sonar in {args.out}"
+          + (f" ({n} recordings)" if n > 1 else ""))
     return 0
 
 

@@ -35,6 +35,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     t.add_argument("--teacher-from", type=Path, help="reuse a finished teacher checkpoint (e.g. RUN/teacher.pt)")
     t.add_argument(
+        "--replay",
+        type=Path,
+        metavar="DATA",
+        help="fine-tuning: a set with every field labelled (e.g. the one the --base-from weights were trained on) "
+        "whose train frames are replayed beside --data's in the nav stage, a batch of each per step",
+    )
+    t.add_argument(
         "--cache",
         type=Path,
         help="folder of the decoded-frame cache (default $AQUABEV_TRAIN_CACHE or ~/.cache/aquabev/train)",
@@ -122,7 +129,9 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     if args.config is None or args.out is None:
         raise UsageError("train: give CONFIG and --out DIR (or --ablation RUNS)")
-    for p, what in ((args.config, "config"), (args.data, "data folder")):
+    for p, what in ((args.config, "config"), (args.data, "data folder"), (args.replay, "replay data folder")):
+        if p is None:
+            continue
         if not p.exists():
             raise UsageError(f"{p}: no such {what}")
     for p in (args.base_from, args.teacher_from):
@@ -136,7 +145,8 @@ def cmd_train(args: argparse.Namespace) -> int:
             out = depth_net.train(args.config, args.data, args.out, args.seed)
         else:
             out = train.train(
-                args.config, args.data, args.out, args.seed, args.base_from, args.teacher_from, _cache_dir(args)
+                args.config, args.data, args.out, args.seed, args.base_from, args.teacher_from, _cache_dir(args),
+                args.replay,
             )
     except (settings.ConfigError, dataset.DatasetError) as e:
         raise UsageError(str(e)) from None

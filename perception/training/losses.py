@@ -26,6 +26,16 @@ def anchor(z_occ: torch.Tensor, z_occ_frozen: torch.Tensor) -> torch.Tensor:
     return ((z_occ - z_occ_frozen.detach()) ** 2).mean()
 
 
+def anchor_unlabelled(bev: torch.Tensor, bev_frozen: torch.Tensor, observed: torch.Tensor) -> torch.Tensor:
+    """L_anchor for a set without target labels and with structure labels only where it observed (the sonar's):
+    the occupancy (channel 0) and the target (2) held everywhere, the structure (1) where `observed` is 0; each
+    the mean over all cells, as `anchor`. bev, bev_frozen: (B, 4, H, W) logits; observed: (B, H, W) 0/1."""
+    f = bev_frozen.detach()
+    hidden = 1.0 - observed
+    return (anchor(bev[:, 0], f[:, 0]) + anchor(bev[:, 2], f[:, 2])
+            + (((bev[:, 1] - f[:, 1]) ** 2) * hidden).mean())
+
+
 def emd_1d(p: torch.Tensor, q: torch.Tensor, dim: int = -1) -> torch.Tensor:
     """Σ_k |Σ_{j≤k} p̃_j − Σ_{j≤k} q̃_j| along dim, with p̃, q̃ = p, q normalised by (sum + ε). In bins."""
     pn = p / (p.sum(dim=dim, keepdim=True) + EPS)

@@ -39,6 +39,9 @@ class TrainSection(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     flip: bool = True  # mirror image columns, rays and BEV columns together
     limit_frames: int = 0  # 0 = all frames of the split
     frame_stride: int = 1  # keep every n-th frame of the training split (consecutive frames are near copies)
+    # BatchNorm's running statistics kept as the starting weights have them (its scale and shift still learn):
+    # for fine-tuning, where batches of another water would move the statistics every input is normalised by
+    freeze_norm_stats: bool = False
 
 
 class TaskSection(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -55,6 +58,10 @@ class TaskSection(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 
 class WeightSection(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     anchor: float = 1.0  # λa, as the paper
+    # what L_anchor holds to the frozen base model: "occupancy" (the paper), or "unlabelled": occupancy, plus the
+    # heads the training set cannot supervise (target everywhere, structure where the set observed nothing), for
+    # fine-tuning on sonar labels, which have no target and observe only part of the view (docs/perception.md)
+    anchor_heads: Literal["occupancy", "unlabelled"] = "occupancy"
     range_ce: float = 0.2  # the auxiliary range-classification head (kept by the paper's ablation)
     rad: float = 0.0  # λr
     sfp: float = 0.0  # λs

@@ -22,6 +22,7 @@ import queue
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -58,8 +59,10 @@ class StaticTargets:
     (frame, flip) is computed the first time a batch needs it (on the prefetch thread, in one batch for the
     batch's new ones) and then reused, instead of being recomputed at every step of every epoch."""
 
-    def __init__(self, fr: ds.Frames, frozen: AquaBevNet | None, teacher: AquaBevNet | None):
+    def __init__(self, fr: ds.Frames, frozen: AquaBevNet | None, teacher: AquaBevNet | None,
+                 anchor_all: bool = False):
         self.fr, self.frozen, self.teacher = fr, frozen, teacher
+        self.anchor_all = anchor_all  # keep every BEV channel of the frozen model (anchor_heads "unlabelled")
         n = len(fr)
         self.done = {f: np.zeros(n, bool) for f in (False, True)}
         self.anchor: dict[bool, torch.Tensor] = {}
@@ -73,7 +76,8 @@ class StaticTargets:
         with torch.no_grad():
             outs = []
             if self.frozen is not None:
-                outs.append((self.anchor, self.frozen(ds.student_input(rgb))["bev"][:, 0]))
+                bev = self.frozen(ds.student_input(rgb))["bev"]
+                outs.append((self.anchor, bev if self.anchor_all else bev[:, 0]))
             if self.teacher is not None:
                 outs.append((self.distill, self.teacher(ds.teacher_input(rgb, depth))["polar"][:, 1]))
         for table, v in outs:
@@ -226,12 +230,17 @@ class Objective:
             parts["range_ce"] = w.range_ce * L.range_ce(out["range_logits"], b["first_hit"], b["ray_valid"])
         if self.stage == "nav":
             x = ds.student_input(b["rgb"])
-            if "static_anchor" in b and w.anchor > 0:
-                parts["anchor"] = w.anchor * L.anchor(out["bev"][:, 0], b["static_anchor"])
-            elif self.frozen is not None and w.anchor > 0:
-                with torch.no_grad():
-                    z_frozen = self.frozen(x)["bev"][:, 0]
-                parts["anchor"] = w.anchor * L.anchor(out["bev"][:, 0], z_frozen)
+            if w.anchor > 0 and ("static_anchor" in b or self.frozen is not None):
+                if "static_anchor" in b:
+                    z_frozen = b["static_anchor"]
+                else:
+                    with torch.no_grad():
+                        z_frozen = self.frozen(x)["bev"]  # type: ignore[misc]
+                if w.anchor_heads == "unlabelled":
+                    parts["anchor"] = w.anchor * L.anchor_unlabelled(out["bev"], z_frozen, b["bev_observability"])
+                else:
+                    occ = z_frozen if z_frozen.dim() == 3 else z_frozen[:, 0]
+                    parts["anchor"] = w.anchor * L.anchor(out["bev"][:, 0], occ)
             pol = torch.sigmoid(out["polar"])
             obs_p = b["pol_observability"]
             if w.rad > 0:
@@ -293,6 +302,17 @@ def quick_val(net: AquaBevNet, fr: ds.Frames | None, teacher_inputs: bool) -> di
     return out
 
 
+@dataclass
+class Replay:
+    """A labelled set replayed beside the one being trained on (fine-tuning on sonar labels: the original
+    set's frames, every field labelled, hold what the sonar cannot teach): its frames, its objective, its
+    frozen-model targets."""
+
+    frames: ds.Frames
+    objective: Objective
+    static: Callable[[], StaticTargets]
+
+
 def run_stage(
     name: str,
     net: AquaBevNet,
@@ -305,7 +325,10 @@ def run_stage(
     log: Callable[[dict[str, Any]], None],
     seed: int,
     static: Callable[[], StaticTargets] | None = None,
+    replay: Replay | None = None,
 ) -> AquaBevNet:
+    """One stage's epochs (resumed from OUT/NAME.pt). replay: a second set whose batches join the first's, one
+    each per step, with their own objective (the loss is the sum)."""
     ckpt_path = out / f"{name}.pt"
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay)
     bs = cfg.train.batch_size
@@ -333,11 +356,16 @@ def run_stage(
     ]
     epoch = start_epoch
     targets = static() if static is not None else None
+    replay_targets = replay.static() if replay is not None else None
     with Progress(*cols, transient=False) as bar:
         for epoch in range(start_epoch, epochs):
             if step >= max_steps:
                 break
             net.train()
+            if cfg.train.freeze_norm_stats:
+                for m in net.modules():
+                    if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+                        m.eval()  # normalise by the running statistics, and leave them as they are
             order = rng.permutation(len(fr))
             task = bar.add_task("train", total=steps_per_epoch, epoch=epoch, loss=float("nan"))
             t0, losses = time.time(), []
@@ -346,9 +374,20 @@ def run_stage(
             idxs = [order[s * bs : (s + 1) * bs] for s in range(n_steps)]
             flips = [rng.random(len(i)) < 0.5 if cfg.train.flip else None for i in idxs]
             pre = Prefetcher(lambda s, i=idxs, f=flips: make_batch(fr, i[s], f[s], targets), n_steps)
+            pre_r = None
+            if replay is not None:  # drawn after the first set's, so a run without replay draws what it did
+                r_idx = [rng.integers(0, len(replay.frames), bs) for _ in range(n_steps)]
+                r_flip = [rng.random(bs) < 0.5 if cfg.train.flip else None for _ in range(n_steps)]
+                pre_r = Prefetcher(
+                    lambda s, i=r_idx, f=r_flip: make_batch(replay.frames, i[s], f[s], replay_targets), n_steps
+                )
             try:
                 for _ in range(n_steps):
                     loss, parts = objective(net, pre.get())
+                    if replay is not None and pre_r is not None:
+                        loss_r, parts_r = replay.objective(net, pre_r.get())
+                        loss = loss + loss_r
+                        parts = {**parts, **{f"replay_{k}": v for k, v in parts_r.items()}}
                     opt.zero_grad(set_to_none=True)
                     loss.backward()
                     torch.nn.utils.clip_grad_norm_(net.parameters(), 5.0)
@@ -360,6 +399,8 @@ def run_stage(
                     bar.update(task, advance=1, loss=losses[-1])
             finally:
                 pre.close()
+                if pre_r is not None:
+                    pre_r.close()
             metrics = quick_val(net, val, name == "teacher")
             log(
                 {
@@ -441,11 +482,16 @@ def train(
     base_from: Path | None = None,
     teacher_from: Path | None = None,
     cache: Path | None = None,
+    replay: Path | None = None,
 ) -> Path:
     """One arm. base_from: start from these weights (a base.pt, or any model.pt, e.g. the shipped
     model's, for fine-tuning) instead of training the base stage; the nav stage then starts from them and
-    L_anchor holds the occupancy to them. cache: the folder of the memory-mapped split cache (None: none)."""
+    L_anchor holds the occupancy to them. cache: the folder of the memory-mapped split cache (None: none).
+    replay: a dataset with every field labelled (the one the base weights were trained on) whose train split is
+    replayed in the nav stage, a batch of it beside each batch of `data`, under the config as written (every
+    term, L_anchor on occupancy): for fine-tuning on a set that labels only some fields."""
     cfg, cfg_digest = settings.load(config)
+    full_cfg = cfg
     torch.set_num_threads(max(1, cfg.train.threads))
     torch.manual_seed(seed)
     np.random.seed(seed)
@@ -464,6 +510,15 @@ def train(
         else None
     )
     print(f"data: {len(fr)} train frames, {len(val) if val else 0} val frames from {data}", flush=True)
+    replay_fr = None
+    if replay is not None:
+        r_man = ds.load_manifest(replay)
+        if for_labels(full_cfg, r_man)[1]:
+            raise ds.DatasetError(f"{replay}: --replay needs a set with every field labelled")
+        if grid_dict(ds.grid_of(r_man)) != grid_dict(grid):
+            raise ds.DatasetError(f"{replay}: another BEV grid than {data}'s")
+        replay_fr = ds.load_split(replay, "train", hw, lim, stride=cfg.train.frame_stride, cache=cache)
+        print(f"replay: {len(replay_fr)} train frames from {replay}", flush=True)
     logf = (out / "metrics.jsonl").open("a")
 
     def log(rec: dict[str, Any]) -> None:
@@ -513,8 +568,20 @@ def train(
     w = cfg.weights
 
     def static() -> StaticTargets:
-        return StaticTargets(fr, frozen if w.anchor > 0 else None, teacher if w.distill > 0 else None)
+        return StaticTargets(fr, frozen if w.anchor > 0 else None, teacher if w.distill > 0 else None,
+                             anchor_all=w.anchor_heads == "unlabelled")
 
+    rep = None
+    if replay_fr is not None:
+        d = settings.to_dict(full_cfg)
+        d["weights"]["anchor_heads"] = "occupancy"  # every head is labelled there
+        r_cfg = settings.from_dict(d)
+        rep = Replay(
+            replay_fr,
+            Objective("nav", r_cfg, grid, frozen, teacher),
+            lambda: StaticTargets(replay_fr, frozen if r_cfg.weights.anchor > 0 else None,
+                                  teacher if r_cfg.weights.distill > 0 else None),
+        )
     nav = run_stage(
         "nav",
         nav,
@@ -527,6 +594,7 @@ def train(
         log,
         seed + 2,
         static,
+        rep,
     )
     final = out / "model.pt"
     torch.save(
@@ -538,6 +606,7 @@ def train(
             "config_digest": cfg_digest,
             "data_digest": ds.digest(data),
             "camera": man["camera"],
+            "replay": str(replay) if replay is not None else None,
             "seed": seed,
             "arm": cfg.arm,
         },

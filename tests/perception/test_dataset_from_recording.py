@@ -100,6 +100,33 @@ def test_structure_agrees_with_the_simulators_geometry_labels(built: Path) -> No
     assert iou >= IOU_FLOOR
 
 
+def test_several_recordings_make_one_dataset_a_world_each(built: Path, tmp_path: Path) -> None:
+    """Two recordings (here the same one under two names): one dataset, a train and a val world per recording,
+    each with the frames the single recording gives, in the same format."""
+    import shutil
+
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    shutil.copy(RECORDING, tmp_path / "a" / "recording.mcap")
+    shutil.copy(RECORDING, tmp_path / "b" / "recording.mcap")
+    out = tmp_path / "ds"
+    assert main(["dataset", "from-recording", str(tmp_path / "a" / "recording.mcap"),
+                 str(tmp_path / "b" / "recording.mcap"), "--out", str(out), "--stride", str(STRIDE)]) == 0
+    one, two = ds.load_manifest(built), ds.load_manifest(out)
+    assert two["splits"]["train"] == ["a-recording", "b-recording"]
+    assert two["splits"]["val"] == ["a-recording-val", "b-recording-val"]
+    assert len(two["frames"]) == 2 * len(one["frames"])
+    for w in ("a-recording", "b-recording"):
+        mine = [f for f in two["frames"] if f["world"] in (w, f"{w}-val")]
+        assert [f["stamp_ns"] for f in mine] == [f["stamp_ns"] for f in one["frames"]]
+    a = [f for f in two["frames"] if f["world"].startswith("a-")]
+    b = [f for f in two["frames"] if f["world"].startswith("b-")]
+    with np.load(out / a[3]["labels"]) as za, np.load(out / b[3]["labels"]) as zb:
+        assert (za["structure"] == zb["structure"]).all() and (za["observability"] == zb["observability"]).all()
+    assert len({f["index"] for f in two["frames"]}) == len(two["frames"])  # one index, one file per frame
+    assert two["camera"] == one["camera"]
+
+
 def test_a_recording_without_the_camera_is_a_one_line_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from bus import topics
     from bus.mcap_read import ReadResult, iter_messages

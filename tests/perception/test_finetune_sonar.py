@@ -25,6 +25,17 @@ def _sonar_labelled(src: Path, dst: Path) -> Path:
     return dst
 
 
+def _base_and_sonar(synth_data: Path, tmp_path: Path, extra: str) -> tuple[Path, Path, Path]:
+    """(a micro config with `extra` after its [train] keys, the model.pt of a base run of it on the generated
+    set, a sonar-labelled copy of that set)."""
+    cfg = tmp_path / "micro.toml"
+    cfg.write_text(micro_toml("ft", 1, extra))
+    base = tmp_path / "base"
+    r = run_cli("train", str(cfg), "--data", str(synth_data), "--out", str(base), timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return cfg, base / "model.pt", _sonar_labelled(synth_data, tmp_path / "sonar")
+
+
 def test_target_and_distillation_terms_are_off_without_target_labels(synth_data: Path, tiny_config: Path,
                                                                      tmp_path: Path) -> None:
     from perception.training import dataset as ds
@@ -66,15 +77,9 @@ def test_target_and_distillation_terms_are_off_without_target_labels(synth_data:
 
 
 def test_cli_fine_tunes_on_sonar_labels_with_those_terms_off(synth_data: Path, tmp_path: Path) -> None:
-    cfg = tmp_path / "micro.toml"
-    cfg.write_text(micro_toml("ft", 1, "[weights]\nsfp = 0.5\ntgt = 0.3\ndistill = 0.5\n"))
-    base = tmp_path / "base"
-    r = run_cli("train", str(cfg), "--data", str(synth_data), "--out", str(base), timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    sonar = _sonar_labelled(synth_data, tmp_path / "sonar")
+    cfg, base, sonar = _base_and_sonar(synth_data, tmp_path, "[weights]\nsfp = 0.5\ntgt = 0.3\ndistill = 0.5\n")
     out = tmp_path / "ft"
-    r = run_cli("train", str(cfg), "--data", str(sonar), "--base-from", str(base / "model.pt"), "--out", str(out),
-                timeout=300)
+    r = run_cli("train", str(cfg), "--data", str(sonar), "--base-from", str(base), "--out", str(out), timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "off: task_target, sfp, tgt, distill" in r.stdout
     assert not (out / "teacher.pt").exists() and not (out / "base.pt").exists()  # no teacher, no base stage
@@ -84,3 +89,98 @@ def test_cli_fine_tunes_on_sonar_labels_with_those_terms_off(synth_data: Path, t
     steps = [r for r in recs if r.get("stage") == "nav" and "step" in r]
     keys = set().union(*steps)
     assert steps and "task_structure" in keys and not {"task_target", "sfp", "tgt", "distill"} & keys, keys
+
+
+def test_the_unlabelled_anchor_holds_the_target_head_that_sonar_labels_cannot_supervise(
+        synth_data: Path, tiny_config: Path) -> None:
+    """With anchor_heads = "unlabelled" the nav objective on a sonar set pulls a target head that moved away from the
+    frozen model back (the anchor's gradient reaches it); with the paper's occupancy anchor nothing does (stop 23's
+    fine-tune lost its target IoU from the first epoch)."""
+    from perception.training import dataset as ds
+    from perception.training import settings, train
+    from perception.training.model import AquaBevNet
+
+    cfg, _ = settings.load(tiny_config)
+    sonar_man = {"labels": {"fields": ["structure", "observability"]}}
+    paper, _ = train.for_labels(cfg, sonar_man)
+    d = settings.to_dict(paper)
+    d["weights"]["anchor_heads"] = "unlabelled"
+    held = settings.from_dict(d)
+    torch.manual_seed(0)
+    fr = ds.load_split(synth_data, "train", (40, 64))
+    frozen = AquaBevNet(train.model_config(cfg)).eval()
+    grads = {}
+    for name, c in (("paper", paper), ("unlabelled", held)):
+        net = AquaBevNet(train.model_config(cfg)).eval()
+        net.load_state_dict(frozen.state_dict())
+        with torch.no_grad():
+            net.heads.bias[2] += 3.0  # the target head drifted
+        idx = np.arange(len(fr))
+        static = train.StaticTargets(fr, frozen, None, anchor_all=c.weights.anchor_heads == "unlabelled")
+        batch = train.make_batch(fr, idx, None, static)
+        loss, parts = train.Objective("nav", c, net.grid, frozen, None)(net, batch)
+        net.zero_grad()
+        loss.backward()
+        grads[name] = float(net.heads.bias.grad[2])
+        assert "anchor" in parts
+    assert grads["paper"] == pytest.approx(0.0, abs=1e-7)
+    assert grads["unlabelled"] > 1e-3  # the descent direction lowers the drifted bias
+
+
+def test_the_shipped_fine_tune_config_holds_the_unlabelled_heads() -> None:
+    from perception.training import settings
+
+    REPO = Path(__file__).resolve().parents[2]
+    cfg, _ = settings.load(REPO / "perception" / "training" / "configs" / "v2" / "finetune_sonar.toml")
+    assert cfg.weights.anchor_heads == "unlabelled"
+    shipped, _ = settings.load(REPO / "perception" / "training" / "configs" / "v2" / "tgt.toml")
+    assert cfg.model == shipped.model and cfg.train.lr < shipped.train.lr and cfg.train.freeze_norm_stats
+
+
+def test_replay_trains_the_labelled_set_beside_the_sonar_set_with_every_term(synth_data: Path, tmp_path: Path) -> None:
+    """`train --base-from M --replay FULL`: each nav step adds a batch of FULL's train split under the config as
+    written (target terms on), next to the sonar set's batch (target terms off); a replay set that lacks fields is
+    refused in one line."""
+    cfg, base, sonar = _base_and_sonar(synth_data, tmp_path, "[weights]\nsfp = 0.5\ntgt = 0.3\n")
+    out = tmp_path / "ft"
+    r = run_cli("train", str(cfg), "--data", str(sonar), "--base-from", str(base), "--replay", str(synth_data),
+                "--out", str(out), timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "replay:" in r.stdout
+    recs = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    steps = [r for r in recs if r.get("stage") == "nav" and "step" in r and "loss" in r]
+    assert steps
+    for s in steps:
+        assert "task_structure" in s and "task_target" not in s  # the sonar batch
+        assert {"replay_task_target", "replay_sfp", "replay_tgt", "replay_anchor"} <= set(s)  # the labelled batch
+        parts = sum(v for k, v in s.items() if k.startswith(("task_", "replay_", "anchor", "rad", "range_ce")))
+        assert s["loss"] == pytest.approx(parts, rel=1e-4)
+    assert torch.load(out / "model.pt", weights_only=False)["replay"] == str(synth_data)
+    r = run_cli("train", str(cfg), "--data", str(sonar), "--base-from", str(base), "--replay", str(sonar),
+                "--out", str(tmp_path / "ft2"), timeout=300)
+    assert r.returncode == 2
+    assert "every field" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_frozen_norm_statistics_stay_those_of_the_starting_weights(synth_data: Path, tmp_path: Path) -> None:
+    """`[train] freeze_norm_stats`: the nav stage normalises by the base weights' BatchNorm statistics and leaves
+    them as they are (its scale and shift still learn); without it, the batches move them."""
+    _cfg, base, sonar = _base_and_sonar(synth_data, tmp_path, "")
+    start = torch.load(base, weights_only=False)["model"]
+    moved = {}
+    for freeze in (True, False):
+        cfg = tmp_path / f"ft-{freeze}.toml"
+        cfg.write_text(micro_toml("ft", 3, f"freeze_norm_stats = {str(freeze).lower()}\n"))  # 3 steps: one-cycle's
+        # first step has next to no rate
+        out = tmp_path / f"ft-{freeze}"
+        r = run_cli("train", str(cfg), "--data", str(sonar), "--base-from", str(base), "--out", str(out),
+                    timeout=300)
+        assert r.returncode == 0, r.stderr[-2000:]
+        end = torch.load(out / "model.pt", weights_only=False)["model"]
+        stats = [k for k in start if k.endswith(("running_mean", "running_var"))]
+        affine = [k for k in start if k.endswith(".weight") and k.replace(".weight", ".running_mean") in start]
+        assert stats and affine
+        moved[freeze] = (max(float((end[k] - start[k]).abs().max()) for k in stats),
+                         max(float((end[k] - start[k]).abs().max()) for k in affine))
+    assert moved[True][0] == 0.0 and moved[True][1] > 0  # statistics held, the scale learnt
+    assert moved[False][0] > 0

@@ -120,6 +120,25 @@ def test_anchor_and_masked_task_loss() -> None:
     assert float(L.masked_bce(-good, y, m)) > 5
 
 
+def test_the_unlabelled_anchor_holds_occupancy_and_target_everywhere_and_structure_where_unobserved() -> None:
+    """anchor_heads = "unlabelled" (fine-tuning on sonar labels): channel 0 (occupancy) and 2 (target) against the
+    frozen logits over every cell, channel 1 (structure) only where the set observed nothing; observability (3)
+    is not held (the set labels it)."""
+    frozen = torch.randn(2, 4, 8, 8)
+    observed = torch.zeros(2, 8, 8)
+    observed[:, :4] = 1.0  # the near half observed
+    assert float(L.anchor_unlabelled(frozen.clone(), frozen, observed)) == 0.0
+    for ch, shift, want in ((0, 2.0, 4.0), (2, 2.0, 4.0), (3, 2.0, 0.0)):
+        moved = frozen.clone()
+        moved[:, ch] += shift
+        assert float(L.anchor_unlabelled(moved, frozen, observed)) == pytest.approx(want, abs=1e-5), ch
+    moved = frozen.clone()
+    moved[:, 1, :4] += 2.0  # structure moved where observed: the labels say what it is there, not the anchor
+    assert float(L.anchor_unlabelled(moved, frozen, observed)) == pytest.approx(0.0, abs=1e-6)
+    moved[:, 1, 4:] += 2.0  # and where unobserved: held, over the half of the cells it covers
+    assert float(L.anchor_unlabelled(moved, frozen, observed)) == pytest.approx(2.0, rel=1e-5)
+
+
 def test_range_ce_ignores_unobserved_rays() -> None:
     logits = torch.zeros(1, R + 1, 2)
     logits[0, 4, 0] = 20.0
