@@ -105,3 +105,24 @@ def test_a_vehicle_inside_the_hull_radius_never_closes_in_and_leaves_for_a_goal_
     assert s.x < 1.8
     s = fly((-3.0, 1.0), 200)  # a goal away from it: it turns and leaves, within 20 s
     assert clr[SPEC.cell_of(s.x, s.y)] > CFG.hull_radius_m and s.x < 1.5
+
+
+def test_every_profiles_hull_radius_covers_the_hulls_corners() -> None:
+    """A hull radius below the corner radius lets the planner bring a corner into what it has mapped as structure
+    (stop 24's L-1 touches, and the pool profile's 0.30 m until stop 26). The hull is the simulator's, which is the
+    real Heavy's footprint (457 × 575 mm)."""
+    import math
+    import tomllib
+    from pathlib import Path
+
+    from mission.config import MddpConfig
+    from sim_shim.vehicle_mujoco import HULL_HALF
+
+    corner = math.hypot(HULL_HALF[0], HULL_HALF[1])
+    assert MddpConfig().hull_radius_m >= corner
+    profiles = sorted((Path(__file__).resolve().parents[2] / "config").glob("*.toml"))
+    assert profiles
+    for p in profiles:
+        mddp = tomllib.loads(p.read_text()).get("mission", {}).get("mddp", {})
+        r = mddp.get("hull_radius_m", MddpConfig().hull_radius_m)
+        assert r >= corner, f"{p.name}: hull_radius_m {r} < the hull's corner radius {corner:.3f}"
