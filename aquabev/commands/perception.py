@@ -79,6 +79,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument(
         "--sonar-delay-ms", type=float, default=0.0, help="eval sonar: pings are this much older than their stamps"
     )
+    e.add_argument(
+        "--against",
+        metavar="MODEL",
+        help="compare MODEL with this one on the same frames: the per-frame IoU difference and its paired noise floor "
+        "(is a fine-tune better than what it started from?)",
+    )
     e.add_argument("--ablation", type=Path, metavar="RUNS", help="evaluate every arm folder in RUNS")
     e.add_argument("--baseline", action="append", default=[], help="extra MODEL specs for the ablation table")
     e.add_argument("--bootstrap", type=int, default=2000, help="frame resamples for the noise floor (default 2000)")
@@ -204,8 +210,23 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     if args.model is None and args.ablation is None:
         raise UsageError("eval: give a MODEL or --ablation RUNS")
-    if args.model and args.model.endswith(".pt"):
+    if args.model and args.model.endswith(".pt") or (args.against or "").endswith(".pt"):
         _need_torch()
+    if args.against is not None:
+        if args.model is None or args.ablation is not None:
+            raise UsageError("eval --against: give one MODEL (not --ablation)")
+        try:
+            r = evaluate.paired(evaluate.load_predictor(args.model, args.threads),
+                                evaluate.load_predictor(args.against, args.threads), args.data, args.split,
+                                args.bootstrap)
+        except (dataset.DatasetError, evaluate.EvalError, FileNotFoundError, ValueError) as e:
+            raise UsageError(str(e)) from None
+        r = {"model": args.model, "against": args.against, **r}
+        if args.json:
+            print(json.dumps(metrics.json_safe(r), indent=1))
+        else:
+            print(evaluate.paired_table(args.model, args.against, r))
+        return 0
     try:
         if args.ablation is not None:
             if args.report is None:

@@ -156,6 +156,63 @@ def evaluate(
     return out
 
 
+def paired(
+    predict: Predictor, against: Predictor, data: Path, split: str = "test", bootstrap_n: int = 2000, seed: int = 0
+) -> dict[str, Any]:
+    """Two predictors on the same frames: per field the mean per-frame IoU of each, their difference (predict −
+    against, over the frames where both are defined) and its paired noise floor, the bootstrap std of the mean
+    difference over frame resamples drawn for both at once. Far tighter than either one's own floor, since the
+    frames' own difficulty cancels; beyond the floor when the difference's magnitude exceeds it (the ablation's
+    rule)."""
+    man = ds.load_manifest(data)
+    grid = ds.grid_of(man)
+    worlds = set(man["splits"].get(split, []))
+    entries = [f for f in man["frames"] if f.get("world") in worlds]
+    if not entries:
+        raise EvalError(f"{data}: split {split!r} has no frames")
+    ious: dict[str, list[tuple[float, float]]] = defaultdict(list)
+    for f in entries:
+        lbl = read_labels(data, f, grid)
+        a, b = M.frame_metrics(predict(f, data), lbl), M.frame_metrics(against(f, data), lbl)
+        for k in a:
+            ious[k].append((a[k]["iou"], b[k]["iou"]))
+    rng = np.random.default_rng(seed)
+    out: dict[str, Any] = {"split": split, "frames": len(entries), "fields": {}}
+    for k, pairs in ious.items():
+        v = np.array(pairs, float)
+        both = v[~np.isnan(v).any(axis=1)]
+        d = both[:, 0] - both[:, 1]
+        means = [d[rng.integers(0, len(d), len(d))].mean() for _ in range(bootstrap_n)] if len(d) else []
+        floor = float(np.std(means)) if means else math.nan
+        delta = float(d.mean()) if len(d) else math.nan
+        out["fields"][k] = {
+            "iou": M.nanmean(v[:, 0]),
+            "iou_against": M.nanmean(v[:, 1]),
+            "delta": delta,
+            "paired_floor": floor,
+            "beyond_floor": bool(len(d) and abs(delta) > floor),
+            "frames_compared": int(len(d)),
+        }
+    return out
+
+
+def paired_table(name: str, against: str, r: dict[str, Any]) -> str:
+    lines = [
+        f"{name} against {against}, split {r['split']} ({r['frames']} frames): mean per-frame IoU %, the difference "
+        "over the frames where both are defined, its paired noise floor (bootstrap std); * beyond the floor",
+        "",
+        "| field | model | against | difference | paired floor |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for k, f in r["fields"].items():
+        star = " *" if f["beyond_floor"] else ""
+        lines.append(
+            f"| {k} | {pct(f['iou'])} | {pct(f['iou_against'])} | {f['delta'] * 100:+.2f}{star}"
+            f" | ± {f['paired_floor'] * 100:.2f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def pct(v: float) -> str:
     return "—" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{100 * v:.1f}"
 

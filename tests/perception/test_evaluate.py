@@ -94,6 +94,33 @@ def test_labels_beyond_the_fan_are_not_scored(synth_data: Path, tmp_path: Path) 
     assert r["per_frame"]["structure"]["recall"] == 1.0 and r["per_frame"]["structure"]["iou"] == 1.0
 
 
+def test_paired_comparison_on_the_same_frames(synth_data: Path) -> None:
+    """`paired`: the truth against a copy that misses every structure cell of the even frames' first half of rows:
+    the difference is what that costs, frame by frame, and beyond its paired floor; the truth against itself
+    differs by nothing, floor 0, not beyond."""
+
+    def truth(frame: dict, root: Path) -> dict[str, np.ndarray]:
+        lbl = E.read_labels(root, frame)
+        return {k: v * lbl["observability"] for k, v in lbl.items()}
+
+    def worse(frame: dict, root: Path) -> dict[str, np.ndarray]:
+        out = truth(frame, root)
+        if int(frame["index"]) % 2 == 0:
+            out["structure"] = out["structure"].copy()
+            out["structure"][: out["structure"].shape[0] // 2] = 0
+        return out
+
+    same = E.paired(truth, truth, synth_data, "test", bootstrap_n=50)
+    assert same["fields"]["structure"]["delta"] == 0.0 and same["fields"]["structure"]["paired_floor"] == 0.0
+    assert not same["fields"]["structure"]["beyond_floor"]
+    r = E.paired(truth, worse, synth_data, "test", bootstrap_n=200)
+    f = r["fields"]["structure"]
+    alone = E.evaluate(worse, synth_data, "test", bootstrap_n=10)["per_frame"]["structure"]["iou"]
+    assert f["iou"] == 1.0 and f["iou_against"] == alone < 1.0
+    assert f["delta"] > 0 and f["beyond_floor"]
+    assert r["fields"]["target"]["delta"] == 0.0  # the target untouched
+
+
 def test_eval_cli_json_and_report(synth_data: Path, tmp_path: Path) -> None:
     r = run_cli(
         "eval",
@@ -113,6 +140,13 @@ def test_eval_cli_json_and_report(synth_data: Path, tmp_path: Path) -> None:
     assert (tmp_path / "rep" / "eval.md").read_text().startswith("| arm |")
     bad = run_cli("eval", "depth:oracle", "--data", str(tmp_path))
     assert bad.returncode == 2 and "manifest.json" in bad.stderr and "Traceback" not in bad.stderr
+    r = run_cli("eval", "depth:oracle", "--data", str(synth_data), "--against", "depth:oracle", "--json",
+                "--bootstrap", "20")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["against"] == "depth:oracle" and out["fields"]["structure"]["delta"] == 0.0
+    r = run_cli("eval", "depth:oracle", "--data", str(synth_data), "--against", "depth:oracle")
+    assert r.returncode == 0 and "paired floor" in r.stdout
 
 
 def test_ablation_writes_table_and_figure(synth_data: Path, tiny_onnx: Path, tmp_path: Path) -> None:
