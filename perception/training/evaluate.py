@@ -93,16 +93,21 @@ def read_labels(root: Path, frame: dict[str, Any], grid: BevGrid | None = None) 
     return lbl
 
 
-def evaluate(
-    predict: Predictor, data: Path, split: str = "test", bootstrap_n: int = 2000, keep: int = 0
-) -> dict[str, Any]:
-    """The protocol on one split. keep > 0 also returns that many frames' predictions (for figures)."""
+def split_frames(data: Path, split: str) -> tuple[BevGrid, set[str], list[dict[str, Any]]]:
+    """(the set's grid, the split's worlds, its frames); EvalError when the split has none."""
     man = ds.load_manifest(data)
-    grid = ds.grid_of(man)
     worlds = set(man["splits"].get(split, []))
     entries = [f for f in man["frames"] if f.get("world") in worlds]
     if not entries:
         raise EvalError(f"{data}: split {split!r} has no frames")
+    return ds.grid_of(man), worlds, entries
+
+
+def evaluate(
+    predict: Predictor, data: Path, split: str = "test", bootstrap_n: int = 2000, keep: int = 0
+) -> dict[str, Any]:
+    """The protocol on one split. keep > 0 also returns that many frames' predictions (for figures)."""
+    grid, worlds, entries = split_frames(data, split)
     per: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     fp: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     bearing: list[float] = []
@@ -164,12 +169,7 @@ def paired(
     difference over frame resamples drawn for both at once. Far tighter than either one's own floor, since the
     frames' own difficulty cancels; beyond the floor when the difference's magnitude exceeds it (the ablation's
     rule)."""
-    man = ds.load_manifest(data)
-    grid = ds.grid_of(man)
-    worlds = set(man["splits"].get(split, []))
-    entries = [f for f in man["frames"] if f.get("world") in worlds]
-    if not entries:
-        raise EvalError(f"{data}: split {split!r} has no frames")
+    grid, worlds, entries = split_frames(data, split)
     ious: dict[str, list[tuple[float, float]]] = defaultdict(list)
     for f in entries:
         lbl = read_labels(data, f, grid)
