@@ -136,7 +136,17 @@ class Camera:
         self.gl.make_current()
         self._closed = False
         self.scene = mujoco.MjvScene(model, maxgeom=max(1000, 2 * model.ngeom))
-        self.ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        # the offscreen buffer is made at the model's offwidth × offheight when the context is: at exactly this
+        # camera's size it holds only the pixels the viewport renders (the same image; the world's default 640×480
+        # buffer cost the 320×180 colour pass ~2 ms of CPU a frame, docs/benchmarks.md)
+        with _SCENE_UPDATE_LOCK:
+            vis = model.vis.global_
+            saved = vis.offwidth, vis.offheight
+            vis.offwidth, vis.offheight = width, height
+            try:
+                self.ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+            finally:
+                vis.offwidth, vis.offheight = saved
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self.ctx)
         self.opt = mujoco.MjvOption()
         self.opt.geomgroup[3] = 0  # the vehicle's own hull is never in its picture

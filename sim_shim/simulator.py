@@ -194,8 +194,6 @@ class Simulator:
         if self._label_camera is None or self._label_camera.width != w:
             if self._label_camera is not None:
                 self._label_camera.close()
-            vis = self.model.vis.global_
-            vis.offwidth, vis.offheight = max(vis.offwidth, w), max(vis.offheight, h)  # this context's buffer
             self._label_camera = cam_mod.Camera(self.model, "rov_cam", w, h)
         fx, fy, cx, cy = self.config.intrinsics()
         with self.lock:

@@ -71,3 +71,36 @@ def test_two_simulators_in_one_process_render_independently() -> None:
         assert np.array_equal(seg_a, seg_b) and (seg_b == 1).any()
     finally:
         b.close()
+
+
+def test_the_cameras_buffer_is_its_own_size_and_renders_what_the_worlds_larger_buffer_did() -> None:
+    """The offscreen buffer is made at the camera's size (a 640×480 one cost the 320×180 pass ~2 ms of CPU a
+    frame): the model's own offscreen size is left as it was, and colour, depth and segmentation are the pixels a
+    context with the world's larger buffer renders."""
+    from sim_shim.mujoco_gl import mujoco
+
+    sim = Simulator(SimConfig(world="L-1"))
+    try:
+        cam = sim.camera
+        assert cam is not None
+        vis = sim.model.vis.global_
+        assert (cam.ctx.offWidth, cam.ctx.offHeight) == (cam.width, cam.height)
+        assert (vis.offwidth, vis.offheight) == (640, 480) != (cam.width, cam.height)
+        sim.set_pose((1.0, -2.0, float(sim.world.seabed.depth_at(1.0, -2.0)) - 1.3), 0.0)
+        rgb, depth = cam.render(sim.data)
+        seg = cam.render_segmentation(None)
+        cam.gl.make_current()
+        big = mujoco.MjrContext(sim.model, mujoco.mjtFontScale.mjFONTSCALE_150)  # at the model's 640×480
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, big)
+        own, cam.ctx = cam.ctx, big
+        try:
+            assert (big.offWidth, big.offHeight) == (640, 480)
+            rgb_big, depth_big = cam.render(sim.data)
+            seg_big = cam.render_segmentation(None)
+        finally:
+            cam.ctx = own
+            big.free()
+        assert np.array_equal(rgb, rgb_big) and np.array_equal(depth, depth_big) and np.array_equal(seg, seg_big)
+        assert (seg == 1).any() and np.isfinite(depth).any()
+    finally:
+        sim.close()
