@@ -216,10 +216,14 @@ def _caustic_pattern(shape: tuple[int, int], waves: list[tuple[float, float, flo
 class FrameDraws:
     """Every random number `apply` takes for one frame, in the order it takes them: the caustic net's waves (with
     caustics), the sensor noise's standard normals (H×W×3, with noise), the marine snow's flakes (row, column,
-    range each; None when none was drawn). Drawn by `frame_draws` ahead of the frame, or by `apply` itself."""
+    range each; None when none was drawn). Drawn by `frame_draws` ahead of the frame, or by `apply` itself.
+    `caustic_light`: the seabed's light factor that the waves make (H×W float32, None without caustics), no draw
+    of its own: it depends on the waves and the appearance alone, so it is made with them, off the frame's
+    critical path when drawn ahead (1.7 ms a 320×180 frame)."""
     waves: list[tuple[float, float, float]] | None
     normals: np.ndarray | None
     flakes: tuple[np.ndarray, np.ndarray, np.ndarray] | None
+    caustic_light: np.ndarray | None
 
 
 def frame_draws(app: Appearance, shape: tuple[int, int], rng: np.random.Generator) -> FrameDraws:
@@ -231,7 +235,8 @@ def frame_draws(app: Appearance, shape: tuple[int, int], rng: np.random.Generato
     normals = rng.standard_normal((h, w, 3)) if app.noise_std > 0 else None  # form_image's draw
     n = rng.poisson(app.particles_per_mpx * h * w / 1e6)
     flakes = (rng.integers(0, h, n), rng.integers(0, w, n), rng.uniform(0.3, 4.0, n)) if n else None
-    return FrameDraws(waves, normals, flakes)
+    light = None if waves is None else 1.0 + app.caustics * (2.0 * _caustic_pattern(shape, waves) - 0.5)
+    return FrameDraws(waves, normals, flakes, light)
 
 
 def _marine_snow(range_m: np.ndarray, app: Appearance, flakes: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
@@ -275,9 +280,8 @@ def apply(rgb: np.ndarray, range_m: np.ndarray, seg: np.ndarray, ray_cos: np.nda
     # daylight from above: rays looking down at the bed get less of it than the upper image, more with a high sun
     rows = np.linspace(1.0, 0.0, h, dtype=np.float32)[:, None]
     sun = app.sun_gain * (0.75 + 0.25 * rows * math.sin(math.radians(app.sun_elevation_deg)))  # H×1
-    if draws.waves is not None:
-        lit = 1.0 + app.caustics * (2.0 * _caustic_pattern((h, w), draws.waves) - 0.5)
-        sun = sun * np.where(seg == SEABED, lit, np.float32(1.0))  # H×W
+    if draws.caustic_light is not None:  # with caustics
+        sun = sun * np.where(seg == SEABED, draws.caustic_light, np.float32(1.0))  # H×W
     lamp = lamp_falloff(range_m, ray_cos) if app.lamps else None
     light = sun if lamp is None else np.clip(sun + lamp, 0.0, 2.0)
     lit_rgb = np.empty((h, w, 3), np.uint8)
