@@ -37,11 +37,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str] | None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)  # --help and bad arguments end here, before the stack and Zenoh are imported
     from aquabev.stack import ProfileError
     from bus.session import BusError, CredentialsFileError
 
-    ap = build_parser()
-    args = ap.parse_args(argv)
     try:
         rc = args.func(args)
     except ProfileError as e:

@@ -21,13 +21,13 @@ from typing import Any
 
 from aquabev import stack as profile_mod
 from aquabev import stackrun
+from aquabev.frontends import FRONTENDS
 from bus import messages
 from bus.errors import CliError
 from bus.session import Bus, BusError, QueryTimeout
 
 # "truth": the upper bound, perception/bev from the simulator itself ([sim].truth_bev: the geometry labels of
 # each camera frame) with the perception process disabled; the others run the perception service.
-FRONTENDS = ("aquabev-nav", "aquabev", "depth", "oracle", "truth")
 END_STATES = ("DONE", "ABORTED")
 SYNC_NODE = "dry-run"  # synchronous: the dry run answers every frame too, and holds one to start the mission
 START_AT_S = 3.0  # synchronous: the mission starts at the first frame this long after the simulator's first step

@@ -18,11 +18,12 @@ from pathlib import Path
 from typing import Any
 
 from aquabev.dryrun import DryRun, DryRunOptions
+from aquabev.frontends import TABLE_ORDER
 from bus.errors import CliError
+from sim_shim.worlds import STANDARD_WORLDS
 
-DEFAULT_WORLDS = [f"{t}-{s}" for t in "LSOKE" for s in (1, 2)]
-# "truth" (the simulator's geometry labels as perception/bev) is the upper bound the others are read against.
-DEFAULT_FRONTENDS = ["truth", "aquabev-nav", "aquabev", "oracle", "depth"]
+DEFAULT_WORLDS = list(STANDARD_WORLDS)
+DEFAULT_FRONTENDS = list(TABLE_ORDER)  # "truth" first: the upper bound the others are read against
 COLORS = {
     "aquabev-nav": "tab:blue",
     "aquabev": "tab:green",

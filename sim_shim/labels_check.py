@@ -7,8 +7,6 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
-
 from bus.errors import UsageError
 
 
@@ -22,6 +20,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def check(folder: Path) -> dict[str, float]:
     # here, not at the top: `aquabev --help` imports register(); the labeller loads when the command runs
+    import numpy as np
+
     from bus.bev_grid import FIELDS
     from sim_shim.truth import agreement
 

@@ -20,8 +20,9 @@ from sim_shim.config import SimConfig
 from sim_shim.coverage import CoverageTracker
 from sim_shim.mujoco_gl import mujoco
 from sim_shim.vehicle_mujoco import MuJoCoVehicle, mj_to_ned
-from sim_shim.worlds import World, make_world
+from sim_shim.worlds import make_world
 from sim_shim.worlds.mjcf import SEG_STRUCTURE, seg_class_of_name, world_mjcf
+from sim_shim.worlds.model import World
 
 COLLISION_DEBOUNCE_S = 0.5  # contacts closer than this count as one collision
 LABEL_SUPERSAMPLE = 2  # the render-based labels use depth and segmentation rendered at this scale each way

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from sim_shim.worlds import World
+from sim_shim.worlds.model import World
 from sim_shim.worlds.topology import resample
 
 CLEARANCE_M = 0.45

@@ -9,7 +9,10 @@ from bus.errors import CliError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from aquabev.navbench import DEFAULT_FRONTENDS, DEFAULT_WORLDS
+    from aquabev.frontends import TABLE_ORDER
+    from sim_shim.worlds import STANDARD_WORLDS
+
+    DEFAULT_FRONTENDS, DEFAULT_WORLDS = list(TABLE_ORDER), list(STANDARD_WORLDS)  # as aquabev.navbench's
 
     p = sub.add_parser("bench", help="closed-loop benchmarks")
     s = p.add_subparsers(dest="bench_cmd", required=True, metavar="SUBCOMMAND")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from aquabev.dryrun import FRONTENDS
+    from aquabev.frontends import FRONTENDS
 
     p = sub.add_parser(
         "dry-run",

@@ -12,7 +12,7 @@ SIM_MODULES: list[str] = [
     "sim_shim.worlds.cli",
     "aquabev.sim_dataset",
     "sim_shim.labels_check",
-    "aquabev.closed_loop",
+    "aquabev.commands.sim_loop",
 ]
 
 

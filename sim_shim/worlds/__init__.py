@@ -6,10 +6,12 @@
 from __future__ import annotations
 
 import re
+from typing import TYPE_CHECKING
 
-from sim_shim.worlds.model import World
-from sim_shim.worlds.topology import TOPOLOGIES
+if TYPE_CHECKING:  # not at run time: the model imports numpy, and the CLI reads STANDARD_WORLDS and parse_world_id
+    from sim_shim.worlds.model import World
 
+TOPOLOGIES = ("L", "S", "O", "K", "E")  # the reef shapes (sim_shim/worlds/topology.py draws them)
 # the ten reefs that stand for the paper's ten environments: two seeds of each topology (the dataset's default)
 STANDARD_WORLDS = [f"{t}-{s}" for t in "LSOKE" for s in (1, 2)]
 
@@ -46,4 +48,4 @@ def make_world(world_id: str) -> World:
     return make_reef(topo, seed)
 
 
-__all__ = ["STANDARD_WORLDS", "World", "WorldIdError", "make_world", "parse_world_id"]
+__all__ = ["STANDARD_WORLDS", "WorldIdError", "make_world", "parse_world_id"]

@@ -6,10 +6,12 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from bus.errors import UsageError
+
+if TYPE_CHECKING:  # numpy loads when the command runs, not with `aquabev --help`
+    import numpy as np
 
 PX_PER_M = 40
 
@@ -25,6 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def top_view(world) -> np.ndarray:  # type: ignore[no-untyped-def]
     """BGR picture, north up, east right: seabed shaded by depth, structures grey/red, targets green circles."""
     import cv2
+    import numpy as np
 
     from sim_shim.truth import world_maps
 

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-TOPOLOGIES = ("L", "S", "O", "K", "E")
+from sim_shim.worlds import TOPOLOGIES
 
 
 def unit_polylines(topology: str) -> list[list[tuple[float, float]]]:
