@@ -26,23 +26,10 @@ import cv2
 import numpy as np
 
 from sim_shim.camera import Water, form_image, lamp_falloff
+from sim_shim.jerlov import JERLOV_KD, JERLOV_TYPES
 
 SEABED, STRUCTURE = 1, 2  # segmentation classes (sim_shim/camera.py Camera.render_segmentation)
 
-# Jerlov (1976), Marine Optics, 2nd ed., Table XXVII: diffuse attenuation K_d of downwelling irradiance (1/m)
-# at 450 475 500 | 525 550 575 | 600 625 650 nm, oceanic types I..III and coastal types 1C..7C.
-JERLOV_KD: dict[str, tuple[float, ...]] = {
-    "I": (0.019, 0.018, 0.027, 0.043, 0.063, 0.089, 0.235, 0.305, 0.360),
-    "IA": (0.026, 0.025, 0.032, 0.048, 0.067, 0.094, 0.240, 0.310, 0.370),
-    "IB": (0.036, 0.033, 0.042, 0.054, 0.072, 0.099, 0.245, 0.315, 0.375),
-    "II": (0.068, 0.062, 0.070, 0.076, 0.089, 0.115, 0.260, 0.335, 0.400),
-    "III": (0.135, 0.116, 0.115, 0.116, 0.120, 0.148, 0.295, 0.375, 0.445),
-    "1C": (0.250, 0.170, 0.140, 0.130, 0.120, 0.150, 0.300, 0.370, 0.450),
-    "3C": (0.390, 0.290, 0.220, 0.200, 0.190, 0.210, 0.330, 0.400, 0.460),
-    "5C": (0.560, 0.430, 0.360, 0.310, 0.300, 0.330, 0.400, 0.480, 0.540),
-    "7C": (0.890, 0.710, 0.580, 0.490, 0.460, 0.460, 0.480, 0.540, 0.630),
-}
-JERLOV_TYPES: tuple[str, ...] = tuple(JERLOV_KD)  # clearest first; the index is the position on the range
 BACKSCATTER_RATIO = 0.85  # β_B / β_D (the revised model's two coefficients differ; Akkaynak & Treibitz 2018)
 VEIL_PATH_M = 5.0  # the veiling light's colour: daylight after this much water of the type
 VEIL_BRIGHTNESS = (0.40, 0.45)  # the veiling light's brightest channel, clear .. turbid

@@ -9,6 +9,7 @@ from typing import Literal
 import msgspec
 
 from sim_shim.ardusub import faults as ardusub_faults
+from sim_shim.jerlov import JERLOV_TYPES
 from sim_shim.sonar3d15 import faults as sonar_faults
 
 # The BlueROV2 low-light HD camera at its native 1280×720, with the 80° horizontal FOV the BEV grid assumes.
@@ -127,8 +128,6 @@ class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
         if self.visibility_m is not None and self.visibility_m <= 0:
             raise ValueError(f"visibility_m: must be > 0, found {self.visibility_m}")
         if self.jerlov is not None:
-            from sim_shim.appearance import JERLOV_TYPES  # only when set: it imports the renderer
-
             if self.jerlov not in JERLOV_TYPES:
                 raise ValueError(f"jerlov: unknown Jerlov water type {self.jerlov!r}; known: {', '.join(JERLOV_TYPES)}")
             if self.visibility_m is not None:

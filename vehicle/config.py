@@ -20,6 +20,7 @@ import msgspec
 from bus.errors import ProfileError
 from bus.limits import Range, check_ranges, finite_points, polygon_area
 from vehicle import connection, signing
+from vehicle.mavlink_ids import MESSAGE_IDS
 
 MAX_DEPTH_M = 300.0  # the depth band may not reach past the BlueROV2 Heavy's rated depth
 FENCE_BOUND_M = 1000.0  # geofence coordinates (world frame, NED) stay within this of the origin
@@ -234,9 +235,6 @@ class VehicleConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
         if not (math.isfinite(self.inject_delay_s) and 0 <= self.inject_delay_s <= 10):
             raise ValueError(f"inject_delay_s: expected 0-10 s, found {self.inject_delay_s}")
         check_ranges(self, self.RANGES)
-        # not at the top: vehicle/telemetry.py imports this module
-        from vehicle.telemetry import MESSAGE_IDS
-
         for name, hz in self.message_rates_hz.items():
             if name not in MESSAGE_IDS:
                 raise ValueError(f"message_rates_hz: unknown MAVLink message {name!r}")

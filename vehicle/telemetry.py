@@ -20,8 +20,8 @@ from bus.messages import LinkStats, VehicleState
 from vehicle import connection as _connection  # noqa: F401  (MAVLINK20 before pymavlink)
 from vehicle.autopilot_state import TEXT_FAILSAFES, AutopilotState
 from vehicle.config import BARO_SPEC_GRAV_RANGE, SURFACE_PRESSURE_RANGE_PA
+from vehicle.mavlink_ids import MESSAGE_IDS
 
-MESSAGE_IDS: dict[str, int] = {cls.msgname: mid for mid, cls in _mav.mavlink_map.items()}
 DEFAULT_SURFACE_PA = 101325.0
 DEPTH_FRESH_NS = 2_000_000_000  # SCALED_PRESSURE2 older than this: fall back to VFR_HUD
 ALTITUDE_FRESH_NS = 2_000_000_000  # a rangefinder reading older than this is no altitude

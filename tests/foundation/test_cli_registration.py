@@ -55,3 +55,24 @@ def test_sim_loop_registered_lazily_still_checks_its_arguments() -> None:
     assert r.returncode == 2 and "--world: bad world id 'Q-1'" in r.stderr and "Traceback" not in r.stderr
     r = run_cli("sim", "loop", "--time-limit", "0")
     assert r.returncode == 2 and "--time-limit" in r.stderr and "Traceback" not in r.stderr
+
+
+_PROFILE_PROBE = """
+import json, sys
+from aquabev import stack
+prof = stack.load("sim")
+assert prof.sim.jerlov is not None and prof.vehicle.message_rates_hz  # both checks ran
+print(json.dumps(sorted(sys.modules)))
+"""
+
+
+def test_loading_a_profile_imports_neither_the_renderer_nor_the_telemetry_decoder() -> None:
+    """Every process of the stack loads the profile; checking `[sim] jerlov` and `[vehicle].message_rates_hz`
+    reads two tables (sim_shim/jerlov.py, vehicle/mavlink_ids.py), not MuJoCo, OpenCV or the decoder."""
+    r = subprocess.run([sys.executable, "-c", _PROFILE_PROBE], cwd=REPO, env=child_env(), capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    loaded = set(json.loads(r.stdout.strip().splitlines()[-1]))
+    assert "sim_shim.jerlov" in loaded and "vehicle.mavlink_ids" in loaded
+    heavy = ("mujoco", "cv2", "sim_shim.appearance", "sim_shim.camera", "vehicle.telemetry", "pymavlink.mavutil")
+    assert not [m for m in heavy if m in loaded], [m for m in heavy if m in loaded]

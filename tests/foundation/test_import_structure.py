@@ -32,10 +32,8 @@ _CLI = (
 _TORCH = "torch: perception/training/model.py imports it; only the paths that need a network load it"
 _CYCLE = "a cycle: the module it imports imports this one at its top"
 FUNCTION_LEVEL_ALLOWED: dict[tuple[str, str], str] = {
-    ("vehicle.config", "vehicle.telemetry"): _CYCLE,
     ("sim_shim.worlds", "sim_shim.worlds.pool"): "a cycle: pool imports sim_shim.worlds.model",
     ("sim_shim.camera", "sim_shim.appearance"): "a cycle: appearance imports sim_shim.camera (JerlovLook)",
-    ("sim_shim.config", "sim_shim.appearance"): "only when [sim].jerlov is set: it imports the renderer",
     ("sim_shim.worlds", "sim_shim.worlds.reef"): "a cycle: as sim_shim.worlds.pool",
     ("perception.training.dataset", "perception.training.model"): _TORCH,
     ("perception.training.evaluate", "perception.training.export"): _TORCH,
