@@ -25,15 +25,24 @@ def _sonar_labelled(src: Path, dst: Path) -> Path:
     return dst
 
 
-def _base_and_sonar(synth_data: Path, tmp_path: Path, extra: str) -> tuple[Path, Path, Path]:
-    """(a micro config with `extra` after its [train] keys, the model.pt of a base run of it on the generated
-    set, a sonar-labelled copy of that set)."""
+@pytest.fixture(scope="module")
+def base_and_sonar(synth_data: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """(the model.pt of one base run of the micro config on the generated set, a sonar-labelled copy of that set),
+    shared by the fine-tunes below: `--base-from` takes the weights, and each fine-tune's own config (the same
+    network, other loss weights) decides what it trains."""
+    tmp = tmp_path_factory.mktemp("ft-base")
+    cfg = tmp / "micro.toml"
+    cfg.write_text(micro_toml("ft", 1))
+    r = run_cli("train", str(cfg), "--data", str(synth_data), "--out", str(tmp / "base"), timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return tmp / "base" / "model.pt", _sonar_labelled(synth_data, tmp / "sonar")
+
+
+def _config(tmp_path: Path, extra: str) -> Path:
+    """The micro config with `extra` after its [train] keys."""
     cfg = tmp_path / "micro.toml"
     cfg.write_text(micro_toml("ft", 1, extra))
-    base = tmp_path / "base"
-    r = run_cli("train", str(cfg), "--data", str(synth_data), "--out", str(base), timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    return cfg, base / "model.pt", _sonar_labelled(synth_data, tmp_path / "sonar")
+    return cfg
 
 
 def test_target_and_distillation_terms_are_off_without_target_labels(synth_data: Path, tiny_config: Path,
@@ -76,8 +85,10 @@ def test_target_and_distillation_terms_are_off_without_target_labels(synth_data:
         assert float(loss_a) == pytest.approx(float(loss_b), abs=1e-6)  # the target labels and depth teach nothing
 
 
-def test_cli_fine_tunes_on_sonar_labels_with_those_terms_off(synth_data: Path, tmp_path: Path) -> None:
-    cfg, base, sonar = _base_and_sonar(synth_data, tmp_path, "[weights]\nsfp = 0.5\ntgt = 0.3\ndistill = 0.5\n")
+def test_cli_fine_tunes_on_sonar_labels_with_those_terms_off(base_and_sonar: tuple[Path, Path],
+                                                            tmp_path: Path) -> None:
+    base, sonar = base_and_sonar
+    cfg = _config(tmp_path, "[weights]\nsfp = 0.5\ntgt = 0.3\ndistill = 0.5\n")
     out = tmp_path / "ft"
     r = run_cli("train", str(cfg), "--data", str(sonar), "--base-from", str(base), "--out", str(out), timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
@@ -137,11 +148,14 @@ def test_the_shipped_fine_tune_config_holds_the_unlabelled_heads() -> None:
     assert cfg.model == shipped.model and cfg.train.lr < shipped.train.lr and cfg.train.freeze_norm_stats
 
 
-def test_replay_trains_the_labelled_set_beside_the_sonar_set_with_every_term(synth_data: Path, tmp_path: Path) -> None:
+def test_replay_trains_the_labelled_set_beside_the_sonar_set_with_every_term(synth_data: Path,
+                                                                             base_and_sonar: tuple[Path, Path],
+                                                                             tmp_path: Path) -> None:
     """`train --base-from M --replay FULL`: each nav step adds a batch of FULL's train split under the config as
     written (target terms on), next to the sonar set's batch (target terms off); a replay set that lacks fields is
     refused in one line."""
-    cfg, base, sonar = _base_and_sonar(synth_data, tmp_path, "[weights]\nsfp = 0.5\ntgt = 0.3\n")
+    base, sonar = base_and_sonar
+    cfg = _config(tmp_path, "[weights]\nsfp = 0.5\ntgt = 0.3\n")
     out = tmp_path / "ft"
     r = run_cli("train", str(cfg), "--data", str(sonar), "--base-from", str(base), "--replay", str(synth_data),
                 "--out", str(out), timeout=300)
@@ -162,10 +176,11 @@ def test_replay_trains_the_labelled_set_beside_the_sonar_set_with_every_term(syn
     assert "every field" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_frozen_norm_statistics_stay_those_of_the_starting_weights(synth_data: Path, tmp_path: Path) -> None:
+def test_frozen_norm_statistics_stay_those_of_the_starting_weights(base_and_sonar: tuple[Path, Path],
+                                                                   tmp_path: Path) -> None:
     """`[train] freeze_norm_stats`: the nav stage normalises by the base weights' BatchNorm statistics and leaves
     them as they are (its scale and shift still learn); without it, the batches move them."""
-    _cfg, base, sonar = _base_and_sonar(synth_data, tmp_path, "")
+    base, sonar = base_and_sonar
     start = torch.load(base, weights_only=False)["model"]
     moved = {}
     for freeze in (True, False):
