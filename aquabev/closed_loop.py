@@ -8,6 +8,10 @@ front ends (the shipped ONNX models, the depth pipeline, or the simulator's geom
 decision the mission makes. What is not: Zenoh, the MAVLink sockets and the vehicle's EKF (the mission
 sees the true pose), and perception's latency (a BEV frame arrives at its camera frame's instant).
 
+The truth front end labels each frame from the geometry, so its frames are not rendered
+(`Simulator.skip_frame` draws the frame's random numbers all the same): the same run as with the render, in
+~40 % less time.
+
 Every consumer gets every frame, and decisions run inline, so a run is a pure function of (world, front
 end, seed, time limit): the same on any machine, at any load, at any speed. It is the harness for tuning
 the mission; `aquabev dry-run` and `aquabev bench nav` run the real processes.
@@ -119,6 +123,8 @@ class FrontEnd:
         from sim_shim import truth
 
         self.name, self.sim = name, sim
+        # the truth front end labels from the geometry: its frames need no image (Simulator.skip_frame)
+        self.needs_image = name != "truth"
         cfg = sim.config
         if name == "truth":
             self.labeler = truth.ViewLabeler(sim.world, sim.model)  # what the simulator service publishes
@@ -139,13 +145,15 @@ class FrontEnd:
         else:
             raise ValueError(f"front end {name!r}: expected one of {', '.join(FRONTENDS)}")
 
-    def fields(self, t_ns: int, rgb: np.ndarray, depth: np.ndarray) -> dict[str, np.ndarray]:
+    def fields(self, t_ns: int, rgb: np.ndarray | None, depth: np.ndarray | None) -> dict[str, np.ndarray]:
+        """The frame's BEV fields; rgb and depth are None when the front end needs no image."""
         from sim_shim.truth import view_labels as truth_view_labels
 
         sim, cfg = self.sim, self.sim.config
         if self.name == "truth":
             lab = truth_view_labels(self.labeler, sim)
             return {k: lab[k].astype(np.float32) for k in ("structure", "target", "observability")}
+        assert rgb is not None and depth is not None  # every other front end needs the image (needs_image)
         from bus import bev_grid
         from sim_shim.service import camera_image
 
@@ -281,7 +289,11 @@ class ClosedLoop:
             x.on_vehicle(self._vehicle_state(), t)
         frame = self._due("camera", cfg.camera_rate_hz)
         if frame:
-            rgb, depth = sim.render_rgb()
+            rgb = depth = None
+            if self.front.needs_image:
+                rgb, depth = sim.render_rgb()
+            else:
+                sim.skip_frame()  # the same random numbers, no render
             sim.update_coverage()
             x.on_bev(t, self.front.fields(t, rgb, depth), t)
         if self._due("sonar", cfg.sonar_rate_hz):

@@ -137,6 +137,21 @@ class Simulator:
         lamp = cam_mod.lamp_falloff(rng_m, 1.0 / self.camera.ray_scale) if self.config.lights else None
         return cam_mod.form_image(rgb, rng_m, self.water, lamp, 0.01, self.rng), depth
 
+    def skip_frame(self) -> None:
+        """A camera frame nobody looks at (the in-process loop's truth front end labels from the geometry): its
+        random numbers drawn (or the prefetch taken) exactly as render_rgb would, and no render, so the generator,
+        and with it every later draw (the sonar's cast), is where render_rgb would have left it."""
+        assert self.camera is not None, "simulator built with render=False"
+        with self.lock:
+            self._frame_seg = None  # a new instant: no segmentation of it
+            draws = self._prefetched_draws()
+            shape = (self.config.camera_height, self.config.camera_width)
+            if self.jerlov is not None:
+                if draws is None:
+                    self.jerlov.draws(shape, self.rng)
+            else:
+                self.rng.standard_normal((*shape, 3))  # form_image's sensor noise, as render_rgb draws it
+
     def prefetch_frame_draws(self) -> None:
         """[sim] jerlov: draw the next frame's random numbers now, on the segmentation thread, from a copy of the
         simulator's generator (the service calls this after a frame's tick, while it waits for the frame's

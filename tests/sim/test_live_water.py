@@ -111,6 +111,38 @@ def test_frames_drawn_ahead_are_the_frames_drawn_in_turn() -> None:
     assert len(ahead) == len(in_turn) and all(np.array_equal(a, b) for a, b in zip(ahead, in_turn, strict=True))
 
 
+@pytest.mark.parametrize("jerlov", ["3C", None])
+def test_a_skipped_frame_draws_what_a_rendered_one_does(jerlov: str | None) -> None:
+    """`Simulator.skip_frame` (the in-process loop's truth front end: no image needed) leaves the generator where
+    `render_rgb` does, drawn ahead or not, so every later sonar image is the rendering simulator's."""
+    def run(render: bool) -> tuple[list[np.ndarray], list[object]]:
+        sim = Simulator(SimConfig(world="L-1", jerlov=jerlov), camera_tilt_deg=30.0)
+        ranges: list[np.ndarray] = []
+        states: list[object] = []
+        try:
+            sim.command = np.array([0.4, 0.0, 0.0, 0.0, 0.0, 0.2])
+            for k in range(8):
+                for _ in range(10):
+                    sim.step(0.01)
+                if render:
+                    sim.render_rgb()
+                else:
+                    sim.skip_frame()
+                states.append(sim.rng.bit_generator.state)
+                if k % 2 == 0:
+                    ranges.append(sim.cast_sonar().ranges)
+                if k >= 3:  # drawn ahead from here on, as the loop does
+                    sim.prefetch_frame_draws()
+            return ranges, states
+        finally:
+            sim.close()
+
+    rendered, skipped = run(True), run(False)
+    assert skipped[1] == rendered[1]  # the generator after each frame
+    assert all(np.array_equal(a, b) for a, b in zip(skipped[0], rendered[0], strict=True))
+    assert len(rendered[0]) == 4 and any((r > 0).any() for r in rendered[0])
+
+
 def test_the_look_is_seeded() -> None:
     a, sa = _frame(SimConfig(world="L-1", jerlov="5C", seed=3))
     b, sb = _frame(SimConfig(world="L-1", jerlov="5C", seed=3))
