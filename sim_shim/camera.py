@@ -121,7 +121,8 @@ class JerlovLook:
 
 # The culling below hides geoms by rewriting the model's geom groups for the length of one scene update: cameras of
 # one model on several threads (the simulator's segmentation camera) take this lock for it, so no update sees
-# another's hidden groups and every camera restores the groups it found.
+# another's hidden groups and every camera restores the groups it found. A new camera takes it too while it sets
+# the model's offscreen size for its GL context.
 _SCENE_UPDATE_LOCK = threading.Lock()
 
 

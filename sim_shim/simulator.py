@@ -25,6 +25,7 @@ from sim_shim.worlds.mjcf import SEG_STRUCTURE, seg_class_of_name, world_mjcf
 from sim_shim.worlds.model import World
 
 COLLISION_DEBOUNCE_S = 0.5  # contacts closer than this count as one collision
+CAMERA_NOISE_STD = 0.01  # the sensor noise of the water_type look (the Jerlov look draws its own)
 LABEL_SUPERSAMPLE = 2  # the render-based labels use depth and segmentation rendered at this scale each way
 
 
@@ -108,6 +109,11 @@ class Simulator:
     def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
         return truth.camera_pose(self.model, self.data, self.cam_id)
 
+    @property
+    def frame_shape(self) -> tuple[int, int]:
+        """The camera frame's (height, width)."""
+        return self.config.camera_height, self.config.camera_width
+
     def render_rgb(self) -> tuple[np.ndarray, np.ndarray]:
         """(underwater RGB uint8, depth float32 m with inf for open water) of the camera now."""
         assert self.camera is not None, "simulator built with render=False"
@@ -118,7 +124,7 @@ class Simulator:
                 # beside the colour pass: the same instant's segmentation, then (unless drawn ahead) the frame's
                 # random numbers (noise, caustics, snow), from the simulator's generator in the order the image
                 # formation takes them; nothing else draws from it meanwhile (the sonar's cast comes after)
-                look, shape, ahead = self.jerlov, (self.config.camera_height, self.config.camera_width), draws
+                look, shape, ahead = self.jerlov, self.frame_shape, draws
                 pending = self._seg_pool.submit(lambda: (self._seg_camera.render_segmentation(self.data),  # type: ignore[union-attr]
                                                          ahead if ahead is not None else look.draws(shape, self.rng)))
                 try:
@@ -135,7 +141,7 @@ class Simulator:
             return self.jerlov.form(rgb, rng_m, seg, 1.0 / self.camera.ray_scale, self.rng, self.camera.fx,
                                     draws=draws), depth
         lamp = cam_mod.lamp_falloff(rng_m, 1.0 / self.camera.ray_scale) if self.config.lights else None
-        return cam_mod.form_image(rgb, rng_m, self.water, lamp, 0.01, self.rng), depth
+        return cam_mod.form_image(rgb, rng_m, self.water, lamp, CAMERA_NOISE_STD, self.rng), depth
 
     def skip_frame(self) -> None:
         """A camera frame nobody looks at (the in-process loop's truth front end labels from the geometry): its
@@ -145,12 +151,11 @@ class Simulator:
         with self.lock:
             self._frame_seg = None  # a new instant: no segmentation of it
             draws = self._prefetched_draws()
-            shape = (self.config.camera_height, self.config.camera_width)
             if self.jerlov is not None:
                 if draws is None:
-                    self.jerlov.draws(shape, self.rng)
-            else:
-                self.rng.standard_normal((*shape, 3))  # form_image's sensor noise, as render_rgb draws it
+                    self.jerlov.draws(self.frame_shape, self.rng)
+            elif CAMERA_NOISE_STD > 0:
+                self.rng.standard_normal((*self.frame_shape, 3))  # form_image's sensor noise, as render_rgb's
 
     def prefetch_frame_draws(self) -> None:
         """[sim] jerlov: draw the next frame's random numbers now, on the segmentation thread, from a copy of the
@@ -160,7 +165,7 @@ class Simulator:
         frames) simply makes the prefetch unused, and every number is the one drawn without it."""
         if self._seg_pool is None or self.jerlov is None or self._prefetch is not None:
             return
-        look, shape = self.jerlov, (self.config.camera_height, self.config.camera_width)
+        look, shape = self.jerlov, self.frame_shape
         start = self.rng.bit_generator.state
 
         def ahead() -> tuple[dict[str, Any], object, dict[str, Any]]:
